@@ -1,0 +1,191 @@
+//! Replay benches at the size: capacity 10^6, obs 36, act 4, batch 64.
+//!
+//! Run with the cpprb anchor in the same shell command:
+//! `python /work/shared/anchors/cpprb_per.py && cargo bench -p kestrel-replay --bench replay -- --warm-up-time 1 --measurement-time 3`
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use kestrel_replay::{Batch, PerConfig, Prioritized, ReplayConfig, SumTree, Transition, Uniform};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const CAP: usize = 1_000_000;
+const OBS: usize = 36;
+const ACT: usize = 4;
+const BATCH: usize = 64;
+
+fn cfg() -> ReplayConfig {
+    ReplayConfig::new(CAP, OBS, ACT)
+}
+
+fn rows(rng: &mut ChaCha8Rng, n: usize) -> (Vec<f32>, Vec<f32>) {
+    let o = (0..n * OBS)
+        .map(|_| rng.random_range(-1.0f32..1.0))
+        .collect();
+    let a = (0..n * ACT)
+        .map(|_| rng.random_range(-1.0f32..1.0))
+        .collect();
+    (o, a)
+}
+
+/// Fills a buffer through `push`, with episodes of 200 steps.
+fn fill(mut push: impl FnMut(&Transition<'_>), n: usize) {
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let k = 1000;
+    let (o, a) = rows(&mut rng, k);
+    for i in 0..n {
+        let j = i % k;
+        let jn = (i + 1) % k;
+        push(&Transition {
+            obs: &o[j * OBS..(j + 1) * OBS],
+            action: &a[j * ACT..(j + 1) * ACT],
+            reward: 1.0,
+            next_obs: &o[jn * OBS..(jn + 1) * OBS],
+            terminated: i % 200 == 199,
+            truncated: false,
+        });
+    }
+}
+
+fn bench_uniform(c: &mut Criterion) {
+    let mut buf = Uniform::new(cfg()).unwrap();
+    fill(
+        |t| {
+            buf.push(t).unwrap();
+        },
+        CAP,
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut batch = Batch::for_config(&cfg(), BATCH);
+    c.bench_function("uniform_sample64_1e6", |b| {
+        b.iter(|| {
+            buf.sample_into(&mut batch, &mut rng).unwrap();
+            black_box(batch.rewards()[0]);
+        });
+    });
+    let (o, a) = rows(&mut rng, 2);
+    let t = Transition {
+        obs: &o[..OBS],
+        action: &a[..ACT],
+        reward: 0.5,
+        next_obs: &o[OBS..],
+        terminated: false,
+        truncated: false,
+    };
+    c.bench_function("uniform_push_1e6_full", |b| {
+        b.iter(|| black_box(buf.push(black_box(&t)).unwrap()));
+    });
+}
+
+fn bench_per(c: &mut Criterion) {
+    let mut buf = Prioritized::new(cfg(), PerConfig::default()).unwrap();
+    fill(
+        |t| {
+            buf.push(t).unwrap();
+        },
+        CAP,
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    // Spread the priorities (as after training), so searches are not trivial.
+    let mut batch = Batch::for_config(&cfg(), BATCH);
+    for _ in 0..2000 {
+        buf.sample_into(&mut batch, &mut rng).unwrap();
+        let td: Vec<f32> = (0..BATCH).map(|_| rng.random_range(0.0f32..3.0)).collect();
+        buf.update_priorities(&batch, &td).unwrap();
+    }
+    let tds: Vec<Vec<f32>> = (0..256)
+        .map(|_| (0..BATCH).map(|_| rng.random_range(0.0f32..3.0)).collect())
+        .collect();
+    let mut k = 0usize;
+    c.bench_function("per_sample64_update64_1e6", |b| {
+        b.iter(|| {
+            buf.sample_into(&mut batch, &mut rng).unwrap();
+            k = (k + 1) % tds.len();
+            black_box(buf.update_priorities(&batch, &tds[k]).unwrap());
+        });
+    });
+    let (o, a) = rows(&mut rng, 2);
+    let t = Transition {
+        obs: &o[..OBS],
+        action: &a[..ACT],
+        reward: 0.5,
+        next_obs: &o[OBS..],
+        terminated: false,
+        truncated: false,
+    };
+    c.bench_function("per_push_1e6_full", |b| {
+        b.iter(|| black_box(buf.push(black_box(&t)).unwrap()));
+    });
+}
+
+/// A textbook binary sum tree (power-of-two padded, f64), the layout of most public PER
+/// code, to compare with the 8-ary `SumTree`.
+struct BinaryTree {
+    n: usize,
+    t: Vec<f64>,
+}
+
+impl BinaryTree {
+    fn new(size: usize) -> Self {
+        let n = size.next_power_of_two();
+        Self {
+            n,
+            t: vec![0.0; 2 * n],
+        }
+    }
+    fn set(&mut self, i: usize, v: f64) {
+        let mut j = i + self.n;
+        self.t[j] = v;
+        while j > 1 {
+            j /= 2;
+            self.t[j] = self.t[2 * j] + self.t[2 * j + 1];
+        }
+    }
+    fn find(&self, mut u: f64) -> usize {
+        let mut j = 1;
+        while j < self.n {
+            let l = self.t[2 * j];
+            if u < l {
+                j *= 2;
+            } else {
+                u -= l;
+                j = 2 * j + 1;
+            }
+        }
+        j - self.n
+    }
+}
+
+fn bench_trees(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut kt = SumTree::new(CAP).unwrap();
+    let mut bt = BinaryTree::new(CAP);
+    for i in 0..CAP {
+        let v = rng.random_range(0.1..2.0);
+        kt.set(i, v).unwrap();
+        bt.set(i, v);
+    }
+    let total = kt.total();
+    c.bench_function("sumtree8_find64_set64_1e6", |b| {
+        b.iter(|| {
+            for k in 0..BATCH {
+                let u = (k as f64 + rng.random::<f64>()) * total / BATCH as f64;
+                let i = kt.find(u).unwrap();
+                kt.set(i, 1.0).unwrap();
+            }
+        });
+    });
+    c.bench_function("sumtree2_find64_set64_1e6", |b| {
+        b.iter(|| {
+            for k in 0..BATCH {
+                let u = (k as f64 + rng.random::<f64>()) * total / BATCH as f64;
+                let i = bt.find(u).min(CAP - 1);
+                bt.set(i, 1.0);
+            }
+        });
+    });
+}
+
+criterion_group!(benches, bench_trees, bench_uniform, bench_per);
+criterion_main!(benches);

@@ -1,0 +1,99 @@
+//! The error type of every fallible operation in this crate.
+
+use thiserror::Error;
+
+/// An error from a replay buffer, a tree or a decoder. Each variant names the offending value.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum ReplayError {
+    /// A configuration value is out of range.
+    #[error("invalid config: {name} = {value} ({reason})")]
+    Config {
+        /// The field.
+        name: &'static str,
+        /// The value that was passed, formatted.
+        value: String,
+        /// What the field requires.
+        reason: &'static str,
+    },
+    /// A slice passed in has the wrong length.
+    #[error("{field} has length {got}, expected {expected}")]
+    Length {
+        /// Which input (`obs`, `action`, `next_obs`, `td_errors`, ...).
+        field: &'static str,
+        /// Length required.
+        expected: usize,
+        /// Length passed.
+        got: usize,
+    },
+    /// A value pushed into the buffer is NaN or infinite.
+    #[error("{field}[{index}] is not finite ({value})")]
+    NonFinite {
+        /// Which input.
+        field: &'static str,
+        /// Position inside the input.
+        index: usize,
+        /// The value found.
+        value: f32,
+    },
+    /// A priority (or TD error) is NaN, infinite or negative.
+    #[error("invalid priority {value} for item {index}: priorities must be finite and >= 0")]
+    InvalidPriority {
+        /// The slot (or batch row) it was meant for.
+        index: usize,
+        /// The value found.
+        value: f64,
+    },
+    /// An index is outside the tree or the buffer.
+    #[error("index {index} is out of range 0..{len}")]
+    IndexOutOfRange {
+        /// The index passed.
+        index: usize,
+        /// The number of valid indices.
+        len: usize,
+    },
+    /// Sampling from a buffer that holds no transition.
+    #[error("cannot sample from an empty buffer")]
+    Empty,
+    /// Every stored item has priority zero, so no item can be sampled.
+    #[error("all {len} stored items have priority zero")]
+    ZeroTotalPriority {
+        /// Number of stored items.
+        len: usize,
+    },
+    /// Sampling without replacement asks for more distinct items than are stored.
+    #[error("batch of {batch} distinct items requested from a buffer holding {len}")]
+    NotEnoughItems {
+        /// Requested batch size.
+        batch: usize,
+        /// Stored items.
+        len: usize,
+    },
+    /// The batch was allocated for other observation or action sizes.
+    #[error("batch has obs_dim {batch_obs} and act_dim {batch_act}, buffer has {obs} and {act}")]
+    BatchShape {
+        /// Batch observation size.
+        batch_obs: usize,
+        /// Batch action size.
+        batch_act: usize,
+        /// Buffer observation size.
+        obs: usize,
+        /// Buffer action size.
+        act: usize,
+    },
+    /// A byte dump could not be decoded.
+    #[error("corrupt replay dump: {0}")]
+    Corrupt(String),
+}
+
+pub(crate) fn config_err(
+    name: &'static str,
+    value: &impl ToString,
+    reason: &'static str,
+) -> ReplayError {
+    ReplayError::Config {
+        name,
+        value: value.to_string(),
+        reason,
+    }
+}

@@ -1,0 +1,601 @@
+//! Struct-of-arrays ring storage and the caller-allocated [`Batch`].
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ReplayError, config_err};
+use crate::nstep::NStep;
+
+/// Sizes of a buffer: how many transitions it keeps, and the observation and action
+/// lengths. Discrete actions are stored as one `f32` (`act_dim = 1`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct ReplayConfig {
+    /// Maximum number of transitions; the oldest is overwritten when full. At least 1.
+    pub capacity: usize,
+    /// Observation length. At least 1.
+    pub obs_dim: usize,
+    /// Action length (1 for a discrete action index). At least 1.
+    pub act_dim: usize,
+}
+
+impl ReplayConfig {
+    /// A config with these sizes.
+    pub const fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            capacity,
+            obs_dim,
+            act_dim,
+        }
+    }
+
+    /// Checks that every size is at least 1 and that the columns fit in memory indices.
+    pub fn validate(&self) -> Result<(), ReplayError> {
+        if self.capacity == 0 {
+            return Err(config_err("capacity", &0, "must be at least 1"));
+        }
+        if self.obs_dim == 0 {
+            return Err(config_err("obs_dim", &0, "must be at least 1"));
+        }
+        if self.act_dim == 0 {
+            return Err(config_err("act_dim", &0, "must be at least 1"));
+        }
+        let too_big = |d: usize| {
+            self.capacity
+                .checked_mul(d)
+                .is_none_or(|x| x > (isize::MAX as usize) / 8)
+        };
+        if too_big(self.obs_dim) || too_big(self.act_dim) {
+            return Err(config_err(
+                "capacity",
+                &self.capacity,
+                "capacity * dim overflows",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One environment step, borrowed from the caller: `(s, a, r, s', terminated, truncated)`
+/// with gymnasium semantics. `next_obs` is the observation returned by the step (on a
+/// truncation, the final observation before any reset).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transition<'a> {
+    /// Observation s_t.
+    pub obs: &'a [f32],
+    /// Action a_t (a discrete action as one value).
+    pub action: &'a [f32],
+    /// Reward r_t.
+    pub reward: f32,
+    /// Observation s_{t+1}.
+    pub next_obs: &'a [f32],
+    /// The episode ended in a terminal state: no bootstrap from `next_obs`.
+    pub terminated: bool,
+    /// The episode was cut (time limit): bootstrap from `next_obs`.
+    pub truncated: bool,
+}
+
+impl Transition<'_> {
+    /// Checks lengths and finiteness against a config.
+    pub fn validate(&self, cfg: &ReplayConfig) -> Result<(), ReplayError> {
+        check_slice("obs", self.obs, cfg.obs_dim)?;
+        check_slice("action", self.action, cfg.act_dim)?;
+        check_slice("next_obs", self.next_obs, cfg.obs_dim)?;
+        if !self.reward.is_finite() {
+            return Err(ReplayError::NonFinite {
+                field: "reward",
+                index: 0,
+                value: self.reward,
+            });
+        }
+        Ok(())
+    }
+}
+
+fn check_slice(field: &'static str, s: &[f32], dim: usize) -> Result<(), ReplayError> {
+    if s.len() != dim {
+        return Err(ReplayError::Length {
+            field,
+            expected: dim,
+            got: s.len(),
+        });
+    }
+    // Branch-free finiteness test: x * 0 is ±0 for finite x and NaN for NaN or ±inf, so
+    // the sum is nonzero exactly when some element is not finite. Then we scan for it.
+    let sum: f32 = s.iter().map(|x| x * 0.0).sum();
+    if sum != 0.0 {
+        if let Some((index, &value)) = s.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+            return Err(ReplayError::NonFinite {
+                field,
+                index,
+                value,
+            });
+        }
+    }
+    Ok(())
+}
+
+fn reserve<T>(n: usize) -> Result<Vec<T>, ReplayError> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n)
+        .map_err(|_| config_err("capacity", &n, "cannot allocate a column this large"))?;
+    Ok(v)
+}
+
+/// A stored transition with its bookkeeping, as returned by [`Storage::get`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stored<'a> {
+    /// The transition's data.
+    pub transition: Transition<'a>,
+    /// Episode id (increasing; assigned by the buffer).
+    pub episode: u64,
+    /// Step index inside its episode, from 0.
+    pub step: u32,
+    /// Generation stamp: the buffer's push counter when this slot was written.
+    pub stamp: u64,
+}
+
+/// Fixed-capacity ring of transitions in struct-of-arrays `f32` columns.
+///
+/// Every slot also keeps an episode id, the step in the episode and a generation stamp
+/// (the global push counter). Two slots are consecutive steps of one stream exactly
+/// when their stamps differ by one and their episode ids agree, which is how n-step
+/// targets avoid crossing episode boundaries and the write head.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Storage {
+    cfg: ReplayConfig,
+    pub(crate) obs: Vec<f32>,
+    pub(crate) actions: Vec<f32>,
+    pub(crate) rewards: Vec<f32>,
+    pub(crate) next_obs: Vec<f32>,
+    pub(crate) terminated: Vec<bool>,
+    pub(crate) truncated: Vec<bool>,
+    pub(crate) episode: Vec<u64>,
+    pub(crate) step: Vec<u32>,
+    pub(crate) stamp: Vec<u64>,
+    pub(crate) len: usize,
+    pub(crate) head: usize,
+    pub(crate) next_stamp: u64,
+    pub(crate) cur_episode: u64,
+    pub(crate) cur_step: u32,
+}
+
+impl Storage {
+    /// Empty storage for `cfg`. Every column reserves its full capacity here, once;
+    /// pages are touched only as rows are written, and a reservation the system refuses
+    /// is an error rather than an abort.
+    pub fn new(cfg: ReplayConfig) -> Result<Self, ReplayError> {
+        cfg.validate()?;
+        let c = cfg.capacity;
+        Ok(Self {
+            cfg,
+            obs: reserve(c * cfg.obs_dim)?,
+            actions: reserve(c * cfg.act_dim)?,
+            rewards: reserve(c)?,
+            next_obs: reserve(c * cfg.obs_dim)?,
+            terminated: reserve(c)?,
+            truncated: reserve(c)?,
+            episode: reserve(c)?,
+            step: reserve(c)?,
+            stamp: reserve(c)?,
+            len: 0,
+            head: 0,
+            next_stamp: 0,
+            cur_episode: 0,
+            cur_step: 0,
+        })
+    }
+
+    /// The sizes.
+    pub fn config(&self) -> &ReplayConfig {
+        &self.cfg
+    }
+
+    /// Number of stored transitions.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True when nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Maximum number of transitions.
+    pub fn capacity(&self) -> usize {
+        self.cfg.capacity
+    }
+
+    /// The slot the next push writes.
+    pub fn head(&self) -> usize {
+        self.head
+    }
+
+    /// Total number of pushes so far (the next generation stamp).
+    pub fn pushed(&self) -> u64 {
+        self.next_stamp
+    }
+
+    /// Appends a transition, overwriting the oldest when full, and returns its slot.
+    /// Episode ids advance after a terminated or truncated step, or on
+    /// [`end_episode`](Self::end_episode).
+    pub fn push(&mut self, t: &Transition<'_>) -> Result<usize, ReplayError> {
+        t.validate(&self.cfg)?;
+        let (ep, st) = (self.cur_episode, self.cur_step);
+        let slot = self.write(t, ep, st);
+        if t.terminated || t.truncated {
+            self.cur_episode += 1;
+            self.cur_step = 0;
+        } else {
+            self.cur_step = self.cur_step.saturating_add(1);
+        }
+        Ok(slot)
+    }
+
+    /// Starts a new episode for the next push (no-op right after a terminal or
+    /// truncated step). Use it when a stream is cut without either flag.
+    pub fn end_episode(&mut self) {
+        if self.cur_step > 0 {
+            self.cur_episode += 1;
+            self.cur_step = 0;
+        }
+    }
+
+    /// Writes a validated transition with explicit episode bookkeeping.
+    #[inline]
+    pub(crate) fn write(&mut self, t: &Transition<'_>, episode: u64, step: u32) -> usize {
+        let s = self.head;
+        let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
+        if s == self.rewards.len() {
+            // Still filling: the columns grow inside their reserved capacity.
+            self.obs.extend_from_slice(t.obs);
+            self.actions.extend_from_slice(t.action);
+            self.next_obs.extend_from_slice(t.next_obs);
+            self.rewards.push(t.reward);
+            self.terminated.push(t.terminated);
+            self.truncated.push(t.truncated);
+            self.episode.push(episode);
+            self.step.push(step);
+            self.stamp.push(self.next_stamp);
+        } else {
+            self.obs[s * od..(s + 1) * od].copy_from_slice(t.obs);
+            self.actions[s * ad..(s + 1) * ad].copy_from_slice(t.action);
+            self.next_obs[s * od..(s + 1) * od].copy_from_slice(t.next_obs);
+            self.rewards[s] = t.reward;
+            self.terminated[s] = t.terminated;
+            self.truncated[s] = t.truncated;
+            self.episode[s] = episode;
+            self.step[s] = step;
+            self.stamp[s] = self.next_stamp;
+        }
+        self.next_stamp += 1;
+        self.head = if s + 1 == self.cfg.capacity { 0 } else { s + 1 };
+        if self.len < self.cfg.capacity {
+            self.len += 1;
+        }
+        s
+    }
+
+    /// The transition in `slot`, or `None` if the slot is empty or out of range.
+    pub fn get(&self, slot: usize) -> Option<Stored<'_>> {
+        if slot >= self.len {
+            return None;
+        }
+        let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
+        Some(Stored {
+            transition: Transition {
+                obs: &self.obs[slot * od..(slot + 1) * od],
+                action: &self.actions[slot * ad..(slot + 1) * ad],
+                reward: self.rewards[slot],
+                next_obs: &self.next_obs[slot * od..(slot + 1) * od],
+                terminated: self.terminated[slot],
+                truncated: self.truncated[slot],
+            },
+            episode: self.episode[slot],
+            step: self.step[slot],
+            stamp: self.stamp[slot],
+        })
+    }
+
+    /// The generation stamp of `slot`, or `None` if the slot is empty.
+    pub fn stamp(&self, slot: usize) -> Option<u64> {
+        (slot < self.len).then(|| self.stamp[slot])
+    }
+
+    /// The slot holding the step after `slot` in the same episode, if it is stored and
+    /// has not been overwritten (never crosses an episode boundary or the write head).
+    #[inline]
+    pub fn successor(&self, slot: usize) -> Option<usize> {
+        let n = if slot + 1 == self.cfg.capacity {
+            0
+        } else {
+            slot + 1
+        };
+        (n < self.len
+            && self.stamp[n] == self.stamp[slot].wrapping_add(1)
+            && self.episode[n] == self.episode[slot])
+            .then_some(n)
+    }
+
+    /// Copies `slot` into batch row `row` with the n-step target of `nstep`.
+    #[inline]
+    pub(crate) fn gather_row(
+        &self,
+        slot: usize,
+        row: usize,
+        batch: &mut Batch,
+        nstep: &NStep,
+        part: Part,
+    ) {
+        let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
+        let tg = nstep.target_unchecked(self, slot);
+        batch.obs[row * od..(row + 1) * od].copy_from_slice(&self.obs[slot * od..(slot + 1) * od]);
+        batch.actions[row * ad..(row + 1) * ad]
+            .copy_from_slice(&self.actions[slot * ad..(slot + 1) * ad]);
+        batch.next_obs[row * od..(row + 1) * od]
+            .copy_from_slice(&self.next_obs[tg.last * od..(tg.last + 1) * od]);
+        batch.rewards[row] = tg.reward;
+        batch.terminated[row] = if tg.terminated { 1.0 } else { 0.0 };
+        batch.discounts[row] = tg.discount;
+        batch.n_steps[row] = tg.n;
+        batch.indices[row] = slot;
+        batch.stamps[row] = self.stamp[slot];
+        batch.parts[row] = part;
+    }
+
+    pub(crate) fn check_batch(&self, batch: &Batch) -> Result<(), ReplayError> {
+        if batch.obs_dim != self.cfg.obs_dim || batch.act_dim != self.cfg.act_dim {
+            return Err(ReplayError::BatchShape {
+                batch_obs: batch.obs_dim,
+                batch_act: batch.act_dim,
+                obs: self.cfg.obs_dim,
+                act: self.cfg.act_dim,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Which buffer a batch row was drawn from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+pub enum Part {
+    /// A single-buffer sampler ([`Uniform`](crate::Uniform), [`Prioritized`](crate::Prioritized)).
+    #[default]
+    Main,
+    /// The success side of a [`DualGoal`](crate::DualGoal) (M_success, D+).
+    Success,
+    /// The failure side of a [`DualGoal`](crate::DualGoal) (M_failure, D−).
+    Failure,
+}
+
+/// A minibatch, allocated once by the caller and refilled by every `sample_into`.
+///
+/// Rows are laid out row-major: `obs()[i * obs_dim..(i + 1) * obs_dim]` is row `i`.
+/// With an n-step target, `rewards` holds Σ_{k<n} γ^k r_{t+k}, `next_obs` the
+/// bootstrap observation s_{t+n}, and `discounts` γ^n·(1 − terminal), so the TD target is
+/// `rewards[i] + discounts[i] * Q'(next_obs[i])` in every case.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Batch {
+    obs_dim: usize,
+    act_dim: usize,
+    size: usize,
+    pub(crate) obs: Vec<f32>,
+    pub(crate) actions: Vec<f32>,
+    pub(crate) rewards: Vec<f32>,
+    pub(crate) next_obs: Vec<f32>,
+    pub(crate) terminated: Vec<f32>,
+    pub(crate) discounts: Vec<f32>,
+    pub(crate) weights: Vec<f32>,
+    pub(crate) n_steps: Vec<u32>,
+    pub(crate) indices: Vec<usize>,
+    pub(crate) stamps: Vec<u64>,
+    pub(crate) parts: Vec<Part>,
+}
+
+impl Batch {
+    /// A batch of `size` rows for the given observation and action lengths.
+    pub fn new(size: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            obs_dim,
+            act_dim,
+            size,
+            obs: vec![0.0; size * obs_dim],
+            actions: vec![0.0; size * act_dim],
+            rewards: vec![0.0; size],
+            next_obs: vec![0.0; size * obs_dim],
+            terminated: vec![0.0; size],
+            discounts: vec![0.0; size],
+            weights: vec![1.0; size],
+            n_steps: vec![0; size],
+            indices: vec![0; size],
+            stamps: vec![0; size],
+            parts: vec![Part::Main; size],
+        }
+    }
+
+    /// A batch of `size` rows shaped for buffers built from `cfg`.
+    pub fn for_config(cfg: &ReplayConfig, size: usize) -> Self {
+        Self::new(size, cfg.obs_dim, cfg.act_dim)
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.size
+    }
+
+    /// True for a zero-row batch.
+    pub fn is_empty(&self) -> bool {
+        self.size == 0
+    }
+
+    /// Observation length.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Action length.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    /// Observations s_t, `len × obs_dim`.
+    pub fn obs(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// Actions a_t, `len × act_dim`.
+    pub fn actions(&self) -> &[f32] {
+        &self.actions
+    }
+
+    /// Rewards: r_t, or the discounted n-step sum Σ_{k<n} γ^k r_{t+k}.
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+
+    /// Bootstrap observations s_{t+n}, `len × obs_dim`.
+    pub fn next_obs(&self) -> &[f32] {
+        &self.next_obs
+    }
+
+    /// 1.0 where the n-step window ended in a terminal state ("done" mask), else 0.0.
+    pub fn terminated(&self) -> &[f32] {
+        &self.terminated
+    }
+
+    /// γ^n · (1 − terminated): the factor in front of Q'(s_{t+n}).
+    pub fn discounts(&self) -> &[f32] {
+        &self.discounts
+    }
+
+    /// Importance-sampling weights (1.0 for uniform rows).
+    pub fn weights(&self) -> &[f32] {
+        &self.weights
+    }
+
+    /// The n of each row's n-step target (1 for one-step targets).
+    pub fn n_steps(&self) -> &[u32] {
+        &self.n_steps
+    }
+
+    /// Storage slots of the rows.
+    pub fn indices(&self) -> &[usize] {
+        &self.indices
+    }
+
+    /// Generation stamps of the rows, for stale-update detection.
+    pub fn stamps(&self) -> &[u64] {
+        &self.stamps
+    }
+
+    /// Which buffer each row came from.
+    pub fn parts(&self) -> &[Part] {
+        &self.parts
+    }
+
+    /// Row `i` of the observations.
+    pub fn obs_row(&self, i: usize) -> &[f32] {
+        &self.obs[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+
+    /// Row `i` of the bootstrap observations.
+    pub fn next_obs_row(&self, i: usize) -> &[f32] {
+        &self.next_obs[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+
+    /// Row `i` of the actions.
+    pub fn action_row(&self, i: usize) -> &[f32] {
+        &self.actions[i * self.act_dim..(i + 1) * self.act_dim]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tr<'a>(o: &'a [f32], a: &'a [f32], r: f32) -> Transition<'a> {
+        Transition {
+            obs: o,
+            action: a,
+            reward: r,
+            next_obs: o,
+            terminated: false,
+            truncated: false,
+        }
+    }
+
+    #[test]
+    fn config_validation() {
+        assert!(ReplayConfig::new(0, 1, 1).validate().is_err());
+        assert!(ReplayConfig::new(1, 0, 1).validate().is_err());
+        assert!(ReplayConfig::new(1, 1, 0).validate().is_err());
+        assert!(ReplayConfig::new(usize::MAX, 2, 1).validate().is_err());
+        assert!(ReplayConfig::new(1, 1, 1).validate().is_ok());
+    }
+
+    #[test]
+    fn push_rejects_bad_input() {
+        let mut s = Storage::new(ReplayConfig::new(4, 2, 1)).unwrap();
+        let o = [0.0, 1.0];
+        assert!(matches!(
+            s.push(&tr(&o[..1], &[0.0], 0.0)),
+            Err(ReplayError::Length {
+                field: "obs",
+                expected: 2,
+                got: 1
+            })
+        ));
+        assert!(matches!(
+            s.push(&tr(&[0.0, f32::NAN], &[0.0], 0.0)),
+            Err(ReplayError::NonFinite {
+                field: "obs",
+                index: 1,
+                ..
+            })
+        ));
+        assert!(matches!(
+            s.push(&tr(&o, &[f32::INFINITY], 0.0)),
+            Err(ReplayError::NonFinite {
+                field: "action",
+                ..
+            })
+        ));
+        assert!(matches!(
+            s.push(&tr(&o, &[0.0], f32::NAN)),
+            Err(ReplayError::NonFinite {
+                field: "reward",
+                ..
+            })
+        ));
+        // Large finite values are fine.
+        s.push(&tr(&[f32::MAX, f32::MAX], &[f32::MIN], 0.0))
+            .unwrap();
+        assert_eq!(s.len(), 1);
+    }
+
+    #[test]
+    fn ring_overwrites_oldest_and_tracks_episodes() {
+        let mut s = Storage::new(ReplayConfig::new(3, 1, 1)).unwrap();
+        for i in 0..5 {
+            let o = [i as f32];
+            let mut t = tr(&o, &[0.0], i as f32);
+            t.terminated = i == 1;
+            assert_eq!(s.push(&t).unwrap(), i % 3);
+        }
+        assert_eq!(s.len(), 3);
+        assert_eq!(s.head(), 2);
+        // slot 0 = push 3, slot 1 = push 4, slot 2 = push 2
+        assert_eq!(s.get(0).unwrap().transition.reward, 3.0);
+        assert_eq!(s.get(2).unwrap().stamp, 2);
+        assert_eq!(s.get(2).unwrap().episode, 1);
+        assert_eq!(s.get(2).unwrap().step, 0);
+        assert_eq!(s.get(1).unwrap().step, 2);
+        assert_eq!(s.successor(2), Some(0));
+        assert_eq!(s.successor(0), Some(1));
+        // slot 1 is the newest: its successor would cross the write head.
+        assert_eq!(s.successor(1), None);
+        assert!(s.get(3).is_none());
+        s.end_episode();
+        s.push(&tr(&[9.0], &[0.0], 0.0)).unwrap();
+        assert_eq!(s.get(2).unwrap().episode, 2);
+        assert_eq!(s.successor(1), None);
+    }
+}

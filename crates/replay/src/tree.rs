@@ -1,0 +1,516 @@
+//! Segment trees over priorities: [`SumTree`] (prefix-sum search) and [`MinTree`].
+//!
+//! Both use a K-ary layout with K = 8: every group of 8 siblings is one 64-byte aligned
+//! block of `f64`, so one level of a search or an update touches exactly one cache line.
+//! A capacity of 10^6 needs 7 levels above the leaves instead of the 20 of a binary
+//! tree. Any capacity ≥ 1 works; the last group of each level is padded with the
+//! identity (0 for sums, +∞ for minima).
+//!
+//! Inner sums are never updated by adding a delta. After a leaf changes, each ancestor is
+//! recomputed as the sum of its K children, in `f64`. A node's value is therefore a pure
+//! function of the current leaves: round-off cannot accumulate over millions of
+//! updates, and a node is exactly zero if and only if all leaves below it are zero.
+
+use crate::error::ReplayError;
+
+/// The branching factor.
+pub(crate) const K: usize = 8;
+
+/// One group of K siblings, aligned to a cache line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(64))]
+struct Group([f64; K]);
+
+trait Op {
+    const IDENTITY: f64;
+    fn combine(g: &[f64; K]) -> f64;
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct SumOp;
+impl Op for SumOp {
+    const IDENTITY: f64 = 0.0;
+    #[inline]
+    fn combine(g: &[f64; K]) -> f64 {
+        // Pairwise order: fixed, so the result depends only on the leaves.
+        ((g[0] + g[1]) + (g[2] + g[3])) + ((g[4] + g[5]) + (g[6] + g[7]))
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct MinOp;
+impl Op for MinOp {
+    const IDENTITY: f64 = f64::INFINITY;
+    #[inline]
+    fn combine(g: &[f64; K]) -> f64 {
+        g.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// The K-ary tree shared by both public trees.
+#[derive(Debug, Clone, PartialEq)]
+struct KTree<O: Op> {
+    size: usize,
+    /// `levels[0]` holds the leaves; `levels[l + 1][g / K].0[g % K]` is the combined
+    /// value of group `g` of level `l`. The last level has a single group.
+    levels: Vec<Vec<Group>>,
+    top: f64,
+    _op: std::marker::PhantomData<O>,
+}
+
+impl<O: Op> KTree<O> {
+    fn new(size: usize) -> Result<Self, ReplayError> {
+        if size == 0 {
+            return Err(crate::error::config_err(
+                "tree size",
+                &0,
+                "must be at least 1",
+            ));
+        }
+        let mut levels = Vec::new();
+        let mut n = size;
+        loop {
+            let groups = n.div_ceil(K);
+            let mut level = Vec::new();
+            level.try_reserve_exact(groups).map_err(|_| {
+                crate::error::config_err("tree size", &size, "cannot allocate a tree this large")
+            })?;
+            level.resize(groups, Group([O::IDENTITY; K]));
+            levels.push(level);
+            if groups == 1 {
+                break;
+            }
+            n = groups;
+        }
+        Ok(Self {
+            size,
+            levels,
+            top: O::IDENTITY,
+            _op: std::marker::PhantomData,
+        })
+    }
+
+    #[inline]
+    fn get(&self, i: usize) -> Option<f64> {
+        (i < self.size).then(|| self.levels[0][i / K].0[i % K])
+    }
+
+    /// Sets leaf `i` (must be `< size`) and recomputes its ancestors.
+    #[inline]
+    fn set_unchecked(&mut self, i: usize, v: f64) {
+        let mut g = i / K;
+        self.levels[0][g].0[i % K] = v;
+        for l in 1..self.levels.len() {
+            let c = O::combine(&self.levels[l - 1][g].0);
+            self.levels[l][g / K].0[g % K] = c;
+            g /= K;
+        }
+        self.top = O::combine(&self.levels[self.levels.len() - 1][0].0);
+    }
+
+    fn clear(&mut self) {
+        for level in &mut self.levels {
+            level.fill(Group([O::IDENTITY; K]));
+        }
+        self.top = O::IDENTITY;
+    }
+
+    /// Rebuilds every inner level from the leaves in O(n).
+    fn rebuild(&mut self) {
+        for l in 1..self.levels.len() {
+            let (lower, upper) = self.levels.split_at_mut(l);
+            let lower = &lower[l - 1];
+            for g in &mut upper[0] {
+                g.0 = [O::IDENTITY; K];
+            }
+            for (g, grp) in lower.iter().enumerate() {
+                upper[0][g / K].0[g % K] = O::combine(&grp.0);
+            }
+        }
+        self.top = O::combine(&self.levels[self.levels.len() - 1][0].0);
+    }
+}
+
+/// A sum tree: O(log_8 n) leaf update and prefix-sum search over non-negative values.
+///
+/// [`find`](SumTree::find) never returns an index `>= len()` and never returns a leaf
+/// whose value is zero, whatever the float round-off in the query.
+///
+/// ```
+/// use kestrel_replay::SumTree;
+/// let mut t = SumTree::new(3)?;
+/// t.set(0, 1.0)?;
+/// t.set(2, 3.0)?;
+/// assert_eq!(t.total(), 4.0);
+/// assert_eq!(t.find(0.5), Some(0));
+/// assert_eq!(t.find(1.0), Some(2)); // leaf 1 has zero mass and is skipped
+/// assert_eq!(t.find(99.0), Some(2)); // out-of-range queries clamp to the last positive leaf
+/// assert!(t.set(1, f64::NAN).is_err());
+/// # Ok::<(), kestrel_replay::ReplayError>(())
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct SumTree {
+    t: KTree<SumOp>,
+}
+
+impl SumTree {
+    /// A tree of `size` leaves, all zero. `size` must be at least 1.
+    pub fn new(size: usize) -> Result<Self, ReplayError> {
+        Ok(Self {
+            t: KTree::new(size)?,
+        })
+    }
+
+    /// Number of leaves.
+    pub fn len(&self) -> usize {
+        self.t.size
+    }
+
+    /// Always false: a tree has at least one leaf.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Sum of all leaves.
+    #[inline]
+    pub fn total(&self) -> f64 {
+        self.t.top
+    }
+
+    /// The value of leaf `i`, or `None` if `i >= len()`.
+    pub fn get(&self, i: usize) -> Option<f64> {
+        self.t.get(i)
+    }
+
+    /// Sets leaf `i` to `v`. `v` must be finite and `>= 0`.
+    pub fn set(&mut self, i: usize, v: f64) -> Result<(), ReplayError> {
+        check_priority(i, v)?;
+        if i >= self.t.size {
+            return Err(ReplayError::IndexOutOfRange {
+                index: i,
+                len: self.t.size,
+            });
+        }
+        self.t.set_unchecked(i, v);
+        Ok(())
+    }
+
+    #[inline]
+    pub(crate) fn set_unchecked(&mut self, i: usize, v: f64) {
+        self.t.set_unchecked(i, v);
+    }
+
+    /// Sets all leaves to zero.
+    pub fn clear(&mut self) {
+        self.t.clear();
+    }
+
+    /// Sets the first `values.len()` leaves and rebuilds the tree in O(n).
+    pub(crate) fn load(&mut self, values: &[f64]) {
+        self.t.clear();
+        for (i, &v) in values.iter().enumerate() {
+            self.t.levels[0][i / K].0[i % K] = v;
+        }
+        self.t.rebuild();
+    }
+
+    /// The leaf `i` whose cumulative range `[sum_{j<i} v_j, sum_{j<=i} v_j)` contains
+    /// `u`, among leaves with a positive value. A `u` below 0 (or NaN) is read as 0 and a
+    /// `u` at or above the total selects the last positive leaf. `None` when the total is
+    /// zero.
+    #[inline]
+    pub fn find(&self, u: f64) -> Option<usize> {
+        if self.t.top <= 0.0 {
+            return None;
+        }
+        let mut u = if u > 0.0 { u } else { 0.0 };
+        let mut g = 0usize;
+        for l in (0..self.t.levels.len()).rev() {
+            let grp = &self.t.levels[l][g].0;
+            let mut chosen = usize::MAX;
+            let mut last_pos = usize::MAX;
+            for (c, &s) in grp.iter().enumerate() {
+                if s > 0.0 {
+                    if u < s {
+                        chosen = c;
+                        break;
+                    }
+                    last_pos = c;
+                    u -= s;
+                }
+            }
+            if chosen == usize::MAX {
+                // Round-off (or a query at the total): take the last positive child and
+                // aim at its upper end. The node is positive, so such a child exists.
+                chosen = last_pos;
+                u = f64::MAX;
+            }
+            g = g * K + chosen;
+        }
+        debug_assert!(g < self.t.size);
+        Some(g)
+    }
+}
+
+/// A min tree: O(log_8 n) leaf update and the minimum over all leaves in O(1).
+/// Unset leaves hold +∞.
+///
+/// ```
+/// use kestrel_replay::MinTree;
+/// let mut t = MinTree::new(5)?;
+/// assert_eq!(t.min(), f64::INFINITY);
+/// t.set(4, 2.0)?;
+/// t.set(1, 0.5)?;
+/// assert_eq!(t.min(), 0.5);
+/// t.reset(1)?;
+/// assert_eq!(t.min(), 2.0);
+/// # Ok::<(), kestrel_replay::ReplayError>(())
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct MinTree {
+    t: KTree<MinOp>,
+}
+
+impl MinTree {
+    /// A tree of `size` leaves, all +∞. `size` must be at least 1.
+    pub fn new(size: usize) -> Result<Self, ReplayError> {
+        Ok(Self {
+            t: KTree::new(size)?,
+        })
+    }
+
+    /// Number of leaves.
+    pub fn len(&self) -> usize {
+        self.t.size
+    }
+
+    /// Always false: a tree has at least one leaf.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Minimum over all leaves (+∞ if none is set).
+    #[inline]
+    pub fn min(&self) -> f64 {
+        self.t.top
+    }
+
+    /// The value of leaf `i`, or `None` if `i >= len()`.
+    pub fn get(&self, i: usize) -> Option<f64> {
+        self.t.get(i)
+    }
+
+    /// Sets leaf `i` to `v`, which must not be NaN.
+    pub fn set(&mut self, i: usize, v: f64) -> Result<(), ReplayError> {
+        if v.is_nan() {
+            return Err(ReplayError::InvalidPriority { index: i, value: v });
+        }
+        if i >= self.t.size {
+            return Err(ReplayError::IndexOutOfRange {
+                index: i,
+                len: self.t.size,
+            });
+        }
+        self.t.set_unchecked(i, v);
+        Ok(())
+    }
+
+    /// Resets leaf `i` to +∞.
+    pub fn reset(&mut self, i: usize) -> Result<(), ReplayError> {
+        self.set(i, f64::INFINITY)
+    }
+
+    #[inline]
+    pub(crate) fn set_unchecked(&mut self, i: usize, v: f64) {
+        self.t.set_unchecked(i, v);
+    }
+
+    /// Resets all leaves to +∞.
+    pub fn clear(&mut self) {
+        self.t.clear();
+    }
+
+    pub(crate) fn load(&mut self, values: impl Iterator<Item = f64>) {
+        self.t.clear();
+        for (i, v) in values.enumerate() {
+            self.t.levels[0][i / K].0[i % K] = v;
+        }
+        self.t.rebuild();
+    }
+}
+
+pub(crate) fn check_priority(index: usize, v: f64) -> Result<(), ReplayError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(ReplayError::InvalidPriority { index, value: v })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn capacity_zero_is_an_error() {
+        assert!(SumTree::new(0).is_err());
+        assert!(MinTree::new(0).is_err());
+    }
+
+    #[test]
+    fn capacity_one() {
+        let mut t = SumTree::new(1).unwrap();
+        assert_eq!(t.find(0.0), None);
+        t.set(0, 0.25).unwrap();
+        for u in [0.0, 0.1, 0.25, 1.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert_eq!(t.find(u), Some(0));
+        }
+        assert!(t.set(1, 1.0).is_err());
+    }
+
+    #[test]
+    fn bad_values_are_errors() {
+        let mut t = SumTree::new(4).unwrap();
+        for v in [f64::NAN, -1.0, f64::INFINITY, -0.0 - 1e-300] {
+            assert!(
+                matches!(t.set(1, v), Err(ReplayError::InvalidPriority { .. })),
+                "{v}"
+            );
+        }
+        assert!(matches!(
+            t.set(4, 1.0),
+            Err(ReplayError::IndexOutOfRange { index: 4, len: 4 })
+        ));
+        assert_eq!(t.total(), 0.0);
+    }
+
+    /// Regression: the last leaf must be reachable, also for sizes that are not powers
+    /// of K and for queries at (or rounded to) the total.
+    #[test]
+    fn last_leaf_is_sampled() {
+        for n in [1usize, 2, 7, 8, 9, 63, 64, 65, 100, 513] {
+            let mut t = SumTree::new(n).unwrap();
+            for i in 0..n {
+                t.set(i, 1.0).unwrap();
+            }
+            assert_eq!(t.find(n as f64 - 0.5), Some(n - 1));
+            assert_eq!(t.find(t.total()), Some(n - 1));
+            assert_eq!(t.find(f64::from_bits(t.total().to_bits() - 1)), Some(n - 1));
+        }
+    }
+
+    /// Regression: a query at the total, or pushed above a subtree's sum by round-off,
+    /// must never land in padding or on a zero leaf at the end.
+    #[test]
+    fn round_off_never_leaves_the_positive_leaves() {
+        let n = 1000;
+        let mut t = SumTree::new(n).unwrap();
+        // Irregular values whose float sums round.
+        for i in 0..n {
+            t.set(i, 0.1 + (i as f64) * 1e-7).unwrap();
+        }
+        // Zero the tail so the end of the tree is empty mass.
+        for i in 990..n {
+            t.set(i, 0.0).unwrap();
+        }
+        for u in [
+            t.total(),
+            t.total() * (1.0 + 1e-15),
+            f64::MAX,
+            f64::INFINITY,
+        ] {
+            assert_eq!(t.find(u), Some(989));
+        }
+    }
+
+    /// Regression: zero-priority leaves are never returned, even at their boundary.
+    #[test]
+    fn zero_leaves_are_never_found() {
+        let mut t = SumTree::new(10).unwrap();
+        t.set(3, 1.0).unwrap();
+        t.set(7, 1.0).unwrap();
+        for k in 0..=200 {
+            let u = k as f64 * 0.01;
+            let i = t.find(u).unwrap();
+            assert!(i == 3 || i == 7, "u = {u} gave {i}");
+        }
+        assert_eq!(t.find(1.0), Some(7));
+        assert_eq!(t.find(0.999_999), Some(3));
+    }
+
+    #[test]
+    fn min_tree_tracks_minimum() {
+        let mut t = MinTree::new(20).unwrap();
+        assert!(t.set(0, f64::NAN).is_err());
+        for i in 0..20 {
+            t.set(i, 10.0 + i as f64).unwrap();
+        }
+        assert_eq!(t.min(), 10.0);
+        t.set(19, 1.0).unwrap();
+        assert_eq!(t.min(), 1.0);
+        t.reset(19).unwrap();
+        assert_eq!(t.min(), 10.0);
+        t.clear();
+        assert_eq!(t.min(), f64::INFINITY);
+    }
+
+    #[derive(Debug, Clone)]
+    enum Op {
+        Set(usize, f64),
+        Zero(usize),
+    }
+
+    fn ops() -> impl Strategy<Value = (usize, Vec<Op>)> {
+        (1usize..300).prop_flat_map(|n| {
+            let op = prop_oneof![
+                4 => (0..n, 0.0f64..100.0).prop_map(|(i, v)| Op::Set(i, v)),
+                1 => (0..n).prop_map(Op::Zero),
+            ];
+            (Just(n), prop::collection::vec(op, 0..400))
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// After random op sequences the totals equal the brute-force sum and minimum,
+        /// and every search lands on the leaf a linear scan finds.
+        #[test]
+        fn totals_match_brute_force((n, ops) in ops(), qs in prop::collection::vec(0.0f64..1.0, 20)) {
+            let mut s = SumTree::new(n).unwrap();
+            let mut m = MinTree::new(n).unwrap();
+            let mut brute = vec![0.0f64; n];
+            for op in &ops {
+                match *op {
+                    Op::Set(i, v) => { s.set(i, v).unwrap(); m.set(i, v).unwrap(); brute[i] = v; }
+                    Op::Zero(i) => { s.set(i, 0.0).unwrap(); m.reset(i).unwrap(); brute[i] = 0.0; }
+                }
+            }
+            let total: f64 = brute.iter().sum();
+            prop_assert!((s.total() - total).abs() <= 1e-9 * total.max(1.0));
+            // MinTree holds every set value (zeros included); `Zero` resets to +inf.
+            let mut bm = vec![f64::INFINITY; n];
+            for op in &ops {
+                match *op { Op::Set(i, v) => bm[i] = v, Op::Zero(i) => bm[i] = f64::INFINITY }
+            }
+            let bmin = bm.iter().copied().fold(f64::INFINITY, f64::min);
+            prop_assert_eq!(m.min(), bmin);
+            for q in qs {
+                let u = q * s.total();
+                match s.find(u) {
+                    None => prop_assert_eq!(s.total(), 0.0),
+                    Some(i) => {
+                        prop_assert!(i < n);
+                        prop_assert!(brute[i] > 0.0);
+                        // Brute-force cumulative bounds, with slack for round-off.
+                        let lo: f64 = brute[..i].iter().sum();
+                        let hi = lo + brute[i];
+                        let tol = 1e-9 * total.max(1.0);
+                        prop_assert!(u >= lo - tol && u <= hi + tol, "u {} not in [{}, {}]", u, lo, hi);
+                    }
+                }
+            }
+        }
+    }
+}
