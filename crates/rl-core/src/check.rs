@@ -52,7 +52,9 @@ pub enum CheckError {
         reward: f64,
     },
     /// The env accepted a step after the episode ended.
-    #[error("step after the end of an episode (terminated {terminated}, truncated {truncated}) was accepted: it must return EnvError::NeedsReset")]
+    #[error(
+        "step after the end of an episode (terminated {terminated}, truncated {truncated}) was accepted: it must return EnvError::NeedsReset"
+    )]
     StepAfterDone {
         /// The ending step was terminated.
         terminated: bool,
@@ -113,15 +115,26 @@ where
     check_reset_determinism(env, env_seed)?;
     let first = play_checked_episodes(env, env_seed, &mut streams.rng("actions"))?;
     let second = play_checked_episodes(env, env_seed, &mut streams.rng("actions"))?;
-    if let Some(step) = first.trace.iter().zip(&second.trace).position(|(a, b)| a != b) {
+    if let Some(step) = first
+        .trace
+        .iter()
+        .zip(&second.trace)
+        .position(|(a, b)| a != b)
+    {
         return Err(CheckError::NondeterministicStep { step });
     }
     check_malformed_actions(env, env_seed)?;
-    Ok(CheckReport { episodes: first.episodes, steps: first.trace.len() })
+    Ok(CheckReport {
+        episodes: first.episodes,
+        steps: first.trace.len(),
+    })
 }
 
 fn when_env(when: &str) -> impl FnOnce(EnvError) -> CheckError + '_ {
-    move |source| CheckError::Env { when: when.to_string(), source }
+    move |source| CheckError::Env {
+        when: when.to_string(),
+        source,
+    }
 }
 
 fn check_obs<E: Env + ?Sized>(env: &E, obs: &E::Obs, when: &str) -> Result<(), CheckError>
@@ -136,7 +149,10 @@ where
         });
     }
     obs.check_in(env.observation_space())
-        .map_err(|source| CheckError::ObsOutOfSpace { when: when.to_string(), source })
+        .map_err(|source| CheckError::ObsOutOfSpace {
+            when: when.to_string(),
+            source,
+        })
 }
 
 fn check_reset_determinism<E>(env: &mut E, seed: u64) -> Result<(), CheckError>
@@ -148,8 +164,15 @@ where
     check_obs(env, &a, "reset")?;
     let (b, _) = env.reset(Some(seed)).map_err(when_env("reset"))?;
     let (a, b) = (a.to_flat(), b.to_flat());
-    if a.iter().map(|x| x.to_bits()).ne(b.iter().map(|x| x.to_bits())) {
-        return Err(CheckError::NondeterministicReset { seed, first: a, second: b });
+    if a.iter()
+        .map(|x| x.to_bits())
+        .ne(b.iter().map(|x| x.to_bits()))
+    {
+        return Err(CheckError::NondeterministicReset {
+            seed,
+            first: a,
+            second: b,
+        });
     }
     Ok(())
 }
@@ -168,20 +191,31 @@ where
     E::Obs: SpaceValue,
     E::Action: SpaceValue,
 {
-    let mut played = Played { episodes: 0, trace: Vec::new() };
+    let mut played = Played {
+        episodes: 0,
+        trace: Vec::new(),
+    };
     env.reset(Some(seed)).map_err(when_env("reset"))?;
     while played.episodes < 2 && played.trace.len() < CHECK_STEP_BUDGET {
         let action = E::Action::sample_from(env.action_space(), rng)
             .ok_or(CheckError::SpaceTypeMismatch { which: "action" })?;
         let n = played.trace.len();
         let when = format!("step {n}");
-        let step = env.step(&action).map_err(|source| CheckError::Env { when: when.clone(), source })?;
+        let step = env.step(&action).map_err(|source| CheckError::Env {
+            when: when.clone(),
+            source,
+        })?;
         check_obs(env, &step.obs, &when)?;
         if !step.reward.is_finite() {
-            return Err(CheckError::NonFiniteReward { step: n, reward: step.reward });
+            return Err(CheckError::NonFiniteReward {
+                step: n,
+                reward: step.reward,
+            });
         }
         let bits = step.obs.to_flat().iter().map(|x| x.to_bits()).collect();
-        played.trace.push((bits, step.reward.to_bits(), step.terminated, step.truncated));
+        played
+            .trace
+            .push((bits, step.reward.to_bits(), step.terminated, step.truncated));
         if step.done() {
             played.episodes += 1;
             if env.step(&action).is_ok() {
@@ -194,7 +228,9 @@ where
         }
     }
     if played.episodes == 0 {
-        return Err(CheckError::NeverDone { steps: CHECK_STEP_BUDGET });
+        return Err(CheckError::NeverDone {
+            steps: CHECK_STEP_BUDGET,
+        });
     }
     Ok(played)
 }
@@ -207,7 +243,9 @@ where
     for bad in E::Action::malformed(env.action_space()) {
         env.reset(Some(seed)).map_err(when_env("reset"))?;
         if env.step(&bad).is_ok() {
-            return Err(CheckError::MalformedActionAccepted { action: format!("{bad:?}") });
+            return Err(CheckError::MalformedActionAccepted {
+                action: format!("{bad:?}"),
+            });
         }
     }
     env.reset(Some(seed)).map_err(when_env("reset"))?;

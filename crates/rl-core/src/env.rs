@@ -18,7 +18,9 @@ impl Info {
 
     /// An empty info.
     pub const fn new() -> Self {
-        Self { entries: Vec::new() }
+        Self {
+            entries: Vec::new(),
+        }
     }
 
     /// Sets `key` to `value`, replacing an earlier value.

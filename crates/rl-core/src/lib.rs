@@ -54,8 +54,12 @@
 pub mod check;
 pub mod env;
 pub mod error;
+pub mod harness;
 pub mod seed;
 pub mod space;
+pub mod stats;
+pub mod vector;
+pub mod wrappers;
 
 pub use check::{CheckError, CheckReport, check_env};
 pub use env::{DynContinuousEnv, DynDiscreteEnv, Env, Info, Step};

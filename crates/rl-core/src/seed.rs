@@ -57,7 +57,10 @@ impl SeedStream {
 
     /// The `i`-th member of an indexed family (one per vector-env slot, one per run seed).
     pub fn index(&self, i: u64) -> SeedStream {
-        SeedStream::new(splitmix64(self.root.wrapping_add(splitmix64(i ^ 0xA5A5_5A5A_DEAD_BEEF))))
+        SeedStream::new(splitmix64(
+            self.root
+                .wrapping_add(splitmix64(i ^ 0xA5A5_5A5A_DEAD_BEEF)),
+        ))
     }
 }
 
@@ -121,6 +124,9 @@ mod tests {
 
     #[test]
     fn different_roots_give_different_streams() {
-        assert_ne!(SeedStream::new(1).seed("env"), SeedStream::new(2).seed("env"));
+        assert_ne!(
+            SeedStream::new(1).seed("env"),
+            SeedStream::new(2).seed("env")
+        );
     }
 }

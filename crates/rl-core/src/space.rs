@@ -176,10 +176,16 @@ impl Space {
     pub fn check_flat(&self, value: &[f32]) -> Result<()> {
         let expected = self.flat_dim();
         if value.len() != expected {
-            return Err(EnvError::ActionShape { expected, got: value.len() });
+            return Err(EnvError::ActionShape {
+                expected,
+                got: value.len(),
+            });
         }
         if let Some((index, v)) = value.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(EnvError::NonFiniteAction { index, value: f64::from(*v) });
+            return Err(EnvError::NonFiniteAction {
+                index,
+                value: f64::from(*v),
+            });
         }
         self.check_bounds(value, 0)
     }
@@ -205,7 +211,10 @@ impl Space {
             Space::Discrete(n) => {
                 let v = value[0];
                 if v < 0.0 || v.fract() != 0.0 || v as usize >= *n {
-                    return Err(EnvError::InvalidDiscreteAction { action: v as usize, n: *n });
+                    return Err(EnvError::InvalidDiscreteAction {
+                        action: v as usize,
+                        n: *n,
+                    });
                 }
                 Ok(())
             }
@@ -290,8 +299,13 @@ impl SpaceValue for usize {
     fn check_in(&self, space: &Space) -> Result<()> {
         match space {
             Space::Discrete(n) if self < n => Ok(()),
-            Space::Discrete(n) => Err(EnvError::InvalidDiscreteAction { action: *self, n: *n }),
-            _ => Err(EnvError::Invalid("a discrete value was given for a box space".into())),
+            Space::Discrete(n) => Err(EnvError::InvalidDiscreteAction {
+                action: *self,
+                n: *n,
+            }),
+            _ => Err(EnvError::Invalid(
+                "a discrete value was given for a box space".into(),
+            )),
         }
     }
 
@@ -300,7 +314,10 @@ impl SpaceValue for usize {
     }
 
     fn malformed(space: &Space) -> Vec<Self> {
-        space.as_discrete().map(|n| vec![n, usize::MAX]).unwrap_or_default()
+        space
+            .as_discrete()
+            .map(|n| vec![n, usize::MAX])
+            .unwrap_or_default()
     }
 }
 
@@ -323,7 +340,10 @@ mod tests {
         let s = Space::uniform_box(3, -1.0, 1.0).unwrap();
         assert_eq!(
             s.check_flat(&[0.0, 0.0]),
-            Err(EnvError::ActionShape { expected: 3, got: 2 })
+            Err(EnvError::ActionShape {
+                expected: 3,
+                got: 2
+            })
         );
         assert!(matches!(
             s.check_flat(&[0.0, f32::NAN, 0.0]),
