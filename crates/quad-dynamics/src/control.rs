@@ -41,10 +41,14 @@ pub struct PidGains {
     pub integral_limit: f64,
     /// Bound on the absolute value of the output.
     pub output_limit: f64,
+    /// The integrator only runs while `|error| ≤ integral_band` (infinite: always), so
+    /// that large transients do not charge it.
+    pub integral_band: f64,
 }
 
 impl PidGains {
-    /// Gains `kp`, `ki`, `kd` with an integral bound and an output bound.
+    /// Gains `kp`, `ki`, `kd` with an integral bound and an output bound (the integrator
+    /// runs at any error).
     pub const fn new(kp: f64, ki: f64, kd: f64, integral_limit: f64, output_limit: f64) -> Self {
         Self {
             kp,
@@ -52,10 +56,24 @@ impl PidGains {
             kd,
             integral_limit,
             output_limit,
+            integral_band: f64::INFINITY,
         }
     }
 
+    /// The same gains with an integration band.
+    pub const fn with_band(mut self, band: f64) -> Self {
+        self.integral_band = band;
+        self
+    }
+
     fn validate(&self, name: &'static str) -> Result<(), QuadError> {
+        if self.integral_band.is_nan() || self.integral_band < 0.0 {
+            return Err(QuadError::InvalidParam {
+                name,
+                value: self.integral_band,
+                reason: "the integral band must be >= 0",
+            });
+        }
         for v in [
             self.kp,
             self.ki,
@@ -116,7 +134,11 @@ impl Pid {
         };
         self.prev_measurement = Some(measurement);
         let lim = g.integral_limit;
-        let candidate = (self.integral + error * dt).clamp(-lim, lim);
+        let candidate = if error.abs() <= g.integral_band {
+            (self.integral + error * dt).clamp(-lim, lim)
+        } else {
+            self.integral
+        };
         let raw = g.kp * error + g.ki * candidate - g.kd * d_meas;
         let out = raw.clamp(-g.output_limit, g.output_limit);
         // Conditional integration: keep the new integral unless the output is saturated
@@ -161,13 +183,13 @@ impl Default for CascadeConfig {
             position_kp: [1.0, 1.0, 1.2],
             max_horizontal_speed: 2.0,
             max_vertical_speed: 2.5,
-            velocity_xy: PidGains::new(3.0, 0.6, 0.0, 2.0, 6.0),
-            velocity_z: PidGains::new(4.0, 1.5, 0.0, 2.0, 8.0),
+            velocity_xy: PidGains::new(3.0, 0.3, 0.0, 2.0, 6.0).with_band(0.1),
+            velocity_z: PidGains::new(4.0, 0.5, 0.0, 2.0, 8.0).with_band(0.1),
             max_tilt: 35f64.to_radians(),
             attitude_kp: [7.0, 7.0, 3.0],
             max_rates: [6.0, 6.0, 3.0],
-            rate_rp: PidGains::new(20.0, 4.0, 0.0, 1.0, 200.0),
-            rate_yaw: PidGains::new(8.0, 1.0, 0.0, 1.0, 50.0),
+            rate_rp: PidGains::new(20.0, 4.0, 0.0, 1.0, 200.0).with_band(0.5),
+            rate_yaw: PidGains::new(8.0, 1.0, 0.0, 1.0, 50.0).with_band(0.2),
         }
     }
 }

@@ -1,0 +1,455 @@
+//! `quad-target`: fly the seed quadcopter from (0, 0, 1) to (0, 0, 10) (PAPERS.md §2).
+//!
+//! - Observation: eq. 29 `s = [x, y, z, sin φ, cos φ, sin θ, cos θ, sin ψ, cos ψ, v_x, v_y, v_z]`
+//!   after each of the `action_repeat = 3` physics steps, concatenated oldest first
+//!   (36 values). After a reset the initial state fills all three slots; after a crash
+//!   in the middle of a repeat the crashed state fills the remaining slots.
+//! - Action: four rotor speeds in [0, 900], given in `[-1, 1]^4` and rescaled
+//!   `ω = ω_min + (a + 1)/2·(ω_max − ω_min)`.
+//! - Reward (eq. 31–35), at the state after the agent step: `d = ‖p − p*‖`,
+//!   `a = ‖(φ, θ, ψ)‖`, `R = tanh(1 − (0.004·d² + 0.008·a))`; a crash (z < 0.15 m, or
+//!   |φ| or |θ| > π/3, checked after every physics step) terminates with −100.
+//! - Episodes last 15 s (500 agent steps) and are then truncated. At the end of an
+//!   episode `info` holds [`Info::SUCCESS`] (no crash and `d < 0.5` m at every physics
+//!   step of the last 3 s, ours), `tracking_rmse` (RMS of `d` over the last 3 s),
+//!   `episode_rmse` (over the whole episode) and `crashed`; every step holds
+//!   `tracking_error` (`d`).
+
+use kestrel_core::{BoxSpace, Env, EnvError, Info, KRng, Space, Step, seed::rng_from_seed};
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::dynamics::{CommandPolicy, QuadSim, QuadState, SimConfig};
+use crate::error::QuadError;
+use crate::params::QuadParams;
+
+/// Info key: distance to the target after the step (m).
+pub const TRACKING_ERROR: &str = "tracking_error";
+/// Info key (episode end): RMS distance to the target over the success window (m).
+pub const TRACKING_RMSE: &str = "tracking_rmse";
+/// Info key (episode end): RMS distance to the target over the whole episode (m).
+pub const EPISODE_RMSE: &str = "episode_rmse";
+/// Info key (episode end): the episode ended in a crash.
+pub const CRASHED: &str = "crashed";
+
+/// Configuration of `quad-target`. `Default` is the paper's setting (PAPERS.md §2).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub struct QuadTargetConfig {
+    /// The drone (paper: Table 1, [`QuadParams::seed_quadcopter`]).
+    pub params: QuadParams,
+    /// Physics step (s). Default 0.01 (paper).
+    pub dt: f64,
+    /// Physics steps per agent step. Default 3 (paper).
+    pub action_repeat: usize,
+    /// Episode length (s). Default 15 (paper).
+    pub episode_seconds: f64,
+    /// Start position (m). Default (0, 0, 1) (paper).
+    pub start: [f64; 3],
+    /// Target position (m). Default (0, 0, 10) (paper).
+    pub target: [f64; 3],
+    /// Half-width of a uniform perturbation of the start position per axis (m).
+    /// Default 0: the paper's fixed start (ours, for randomized evaluation).
+    pub start_position_noise: f64,
+    /// Half-width of a uniform perturbation of the start roll, pitch and yaw (rad).
+    /// Default 0 (ours).
+    pub start_attitude_noise: f64,
+    /// Crash below this altitude (m). Default 0.15 (paper).
+    pub crash_altitude: f64,
+    /// Crash when |φ| or |θ| exceeds this (rad). Default π/3 (paper).
+    pub crash_tilt: f64,
+    /// Reward of the crashing step. Default −100 (paper).
+    pub crash_reward: f64,
+    /// Weight of `d²` in the penalty. Default 0.004 (paper).
+    pub distance_weight: f64,
+    /// Weight of `‖(φ, θ, ψ)‖` in the penalty. Default 0.008 (paper).
+    pub angle_weight: f64,
+    /// Success radius (m). Default 0.5 (ours; the paper does not define success).
+    pub success_radius: f64,
+    /// Success window at the end of the episode (s). Default 3 (ours).
+    pub success_window: f64,
+    /// Actions outside `[-1, 1]`: rejected (default) or clipped.
+    pub action_policy: CommandPolicy,
+}
+
+impl Default for QuadTargetConfig {
+    fn default() -> Self {
+        Self {
+            params: QuadParams::seed_quadcopter(),
+            dt: 0.01,
+            action_repeat: 3,
+            episode_seconds: 15.0,
+            start: [0.0, 0.0, 1.0],
+            target: [0.0, 0.0, 10.0],
+            start_position_noise: 0.0,
+            start_attitude_noise: 0.0,
+            crash_altitude: 0.15,
+            crash_tilt: std::f64::consts::FRAC_PI_3,
+            crash_reward: -100.0,
+            distance_weight: 0.004,
+            angle_weight: 0.008,
+            success_radius: 0.5,
+            success_window: 3.0,
+            action_policy: CommandPolicy::Reject,
+        }
+    }
+}
+
+impl QuadTargetConfig {
+    fn validate(&self) -> Result<(), QuadError> {
+        let finite_non_negative = [
+            ("episode_seconds", self.episode_seconds),
+            ("start_position_noise", self.start_position_noise),
+            ("start_attitude_noise", self.start_attitude_noise),
+            ("crash_tilt", self.crash_tilt),
+            ("distance_weight", self.distance_weight),
+            ("angle_weight", self.angle_weight),
+            ("success_radius", self.success_radius),
+            ("success_window", self.success_window),
+        ];
+        for (name, value) in finite_non_negative {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(QuadError::InvalidParam {
+                    name,
+                    value,
+                    reason: "must be finite and >= 0",
+                });
+            }
+        }
+        for (name, value) in [
+            ("crash_altitude", self.crash_altitude),
+            ("crash_reward", self.crash_reward),
+        ]
+        .into_iter()
+        .chain(
+            self.start
+                .iter()
+                .chain(&self.target)
+                .map(|&v| ("start/target", v)),
+        ) {
+            if !value.is_finite() {
+                return Err(QuadError::InvalidParam {
+                    name,
+                    value,
+                    reason: "must be finite",
+                });
+            }
+        }
+        if self.action_repeat == 0 || self.action_repeat > 1000 {
+            return Err(QuadError::InvalidParam {
+                name: "action_repeat",
+                value: self.action_repeat as f64,
+                reason: "must be in 1..=1000",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Converts a normalized action into rotor speeds, validating it.
+pub(crate) fn rotor_command(
+    action: &[f32],
+    params: &QuadParams,
+    policy: CommandPolicy,
+) -> Result<[f64; 4], EnvError> {
+    if action.len() != 4 {
+        return Err(EnvError::ActionShape {
+            expected: 4,
+            got: action.len(),
+        });
+    }
+    let mut out = [0.0; 4];
+    for (index, (&a, o)) in action.iter().zip(&mut out).enumerate() {
+        let value = f64::from(a);
+        if !value.is_finite() {
+            return Err(EnvError::NonFiniteAction { index, value });
+        }
+        let v = if (-1.0..=1.0).contains(&value) {
+            value
+        } else if policy == CommandPolicy::Clip {
+            value.clamp(-1.0, 1.0)
+        } else {
+            return Err(EnvError::ActionOutOfBounds {
+                index,
+                value,
+                low: -1.0,
+                high: 1.0,
+            });
+        };
+        *o = params.omega_min + 0.5 * (v + 1.0) * (params.omega_max - params.omega_min);
+    }
+    Ok(out)
+}
+
+/// The normalized action in `[-1, 1]` for rotor speeds `omega` (the inverse of the env's
+/// rescaling), for controllers that act on a rotor-speed task.
+pub fn normalize_rotor_speeds(omega: &[f64; 4], params: &QuadParams) -> [f32; 4] {
+    omega.map(|w| {
+        let a = 2.0 * (w - params.omega_min) / (params.omega_max - params.omega_min) - 1.0;
+        a.clamp(-1.0, 1.0) as f32
+    })
+}
+
+/// The eq. 29 state vector.
+fn eq29(s: &QuadState, out: &mut [f32]) {
+    let (phi, theta, psi) = s.euler_angles();
+    let vals = [
+        s.position.x,
+        s.position.y,
+        s.position.z,
+        phi.sin(),
+        phi.cos(),
+        theta.sin(),
+        theta.cos(),
+        psi.sin(),
+        psi.cos(),
+        s.velocity.x,
+        s.velocity.y,
+        s.velocity.z,
+    ];
+    for (o, v) in out.iter_mut().zip(vals) {
+        *o = v as f32;
+    }
+}
+
+/// The `quad-target` task as an [`Env`] (see the module docs).
+#[derive(Debug, Clone)]
+pub struct QuadTargetEnv {
+    config: QuadTargetConfig,
+    sim: QuadSim,
+    state: QuadState,
+    target: Vector3<f64>,
+    obs_space: Space,
+    action_space: Space,
+    rng: KRng,
+    live: bool,
+    agent_steps: usize,
+    max_agent_steps: usize,
+    physics_steps: usize,
+    /// Squared distances of the last `window` physics steps (ring buffer).
+    window: Vec<f64>,
+    /// Physics step index of the last state with `d ≥ success_radius` (1-based; 0 = none).
+    last_far: usize,
+    sum_sq: f64,
+    last_obs: [f32; 12],
+}
+
+impl QuadTargetEnv {
+    /// The env with `config`.
+    pub fn new(config: QuadTargetConfig) -> Result<Self, QuadError> {
+        config.validate()?;
+        let sim = QuadSim::new(config.params, SimConfig::default().with_dt(config.dt))?;
+        let agent_dt = config.dt * config.action_repeat as f64;
+        let max_agent_steps = (config.episode_seconds / agent_dt).round().max(1.0) as usize;
+        let window = (config.success_window / config.dt).round().max(1.0) as usize;
+        let inf = f64::INFINITY;
+        let mut low = Vec::with_capacity(12 * config.action_repeat);
+        let mut high = Vec::with_capacity(12 * config.action_repeat);
+        for _ in 0..config.action_repeat {
+            low.extend([
+                -inf, -inf, -inf, -1.0, -1.0, -1.0, -1.0, -1.0, -1.0, -inf, -inf, -inf,
+            ]);
+            high.extend([inf, inf, inf, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, inf, inf, inf]);
+        }
+        let obs_space =
+            Space::Box(
+                BoxSpace::from_bounds(low, high).map_err(|_| QuadError::InvalidParam {
+                    name: "action_repeat",
+                    value: 0.0,
+                    reason: "bad space",
+                })?,
+            );
+        let action_space =
+            Space::uniform_box(4, -1.0, 1.0).map_err(|_| QuadError::InvalidParam {
+                name: "action space",
+                value: 4.0,
+                reason: "bad space",
+            })?;
+        let start = Vector3::from(config.start);
+        Ok(Self {
+            config,
+            sim,
+            state: QuadState::at_rest(start),
+            target: Vector3::from(config.target),
+            obs_space,
+            action_space,
+            rng: rng_from_seed(0),
+            live: false,
+            agent_steps: 0,
+            max_agent_steps,
+            physics_steps: 0,
+            window: vec![0.0; window],
+            last_far: 0,
+            sum_sq: 0.0,
+            last_obs: [0.0; 12],
+        })
+    }
+
+    /// The env with the paper's setting.
+    pub fn paper() -> Self {
+        Self::new(QuadTargetConfig::default()).expect("the default config is valid")
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &QuadTargetConfig {
+        &self.config
+    }
+
+    /// The simulator.
+    pub fn sim(&self) -> &QuadSim {
+        &self.sim
+    }
+
+    /// The true simulator state (for privileged baselines such as the PID).
+    pub fn state(&self) -> &QuadState {
+        &self.state
+    }
+
+    /// The target position.
+    pub fn target(&self) -> Vector3<f64> {
+        self.target
+    }
+
+    /// Time between two agent steps (s).
+    pub fn agent_dt(&self) -> f64 {
+        self.config.dt * self.config.action_repeat as f64
+    }
+
+    /// Agent steps per episode.
+    pub fn max_episode_steps(&self) -> usize {
+        self.max_agent_steps
+    }
+
+    fn crashed(&self) -> bool {
+        let (phi, theta, _) = self.state.euler_angles();
+        self.state.position.z < self.config.crash_altitude
+            || phi.abs() > self.config.crash_tilt
+            || theta.abs() > self.config.crash_tilt
+    }
+
+    fn record_distance(&mut self) -> f64 {
+        let d2 = (self.state.position - self.target).norm_squared();
+        self.physics_steps += 1;
+        let n = self.window.len();
+        self.window[self.physics_steps % n] = d2;
+        self.sum_sq += d2;
+        if d2 >= self.config.success_radius * self.config.success_radius {
+            self.last_far = self.physics_steps;
+        }
+        d2
+    }
+
+    fn end_info(&self, info: &mut Info, crashed: bool) {
+        let n = self.window.len().min(self.physics_steps).max(1);
+        let window_sum: f64 = if self.physics_steps >= self.window.len() {
+            self.window.iter().sum()
+        } else {
+            self.window[1..=self.physics_steps].iter().sum()
+        };
+        let covered = self.physics_steps >= self.window.len();
+        let success =
+            !crashed && covered && self.last_far + self.window.len() <= self.physics_steps;
+        info.insert_flag(Info::SUCCESS, success);
+        info.insert(TRACKING_RMSE, (window_sum / n as f64).sqrt());
+        info.insert(
+            EPISODE_RMSE,
+            (self.sum_sq / self.physics_steps.max(1) as f64).sqrt(),
+        );
+        info.insert_flag(CRASHED, crashed);
+    }
+}
+
+impl Env for QuadTargetEnv {
+    type Obs = Vec<f32>;
+    type Action = Vec<f32>;
+
+    fn observation_space(&self) -> &Space {
+        &self.obs_space
+    }
+
+    fn action_space(&self) -> &Space {
+        &self.action_space
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<(Vec<f32>, Info), EnvError> {
+        if let Some(s) = seed {
+            self.rng = rng_from_seed(s);
+        }
+        let c = &self.config;
+        let mut start = Vector3::from(c.start);
+        let (pn, an) = (c.start_position_noise, c.start_attitude_noise);
+        if pn > 0.0 {
+            for v in start.iter_mut() {
+                *v += self.rng.random_range(-pn..=pn);
+            }
+        }
+        let mut state = QuadState::at_rest(start);
+        if an > 0.0 {
+            let mut e = [0.0; 3];
+            for v in &mut e {
+                *v = self.rng.random_range(-an..=an);
+            }
+            state.attitude = UnitQuaternion::from_euler_angles(e[0], e[1], e[2]);
+        }
+        self.state = state;
+        self.live = true;
+        self.agent_steps = 0;
+        self.physics_steps = 0;
+        self.last_far = 0;
+        self.sum_sq = 0.0;
+        self.window.iter_mut().for_each(|v| *v = 0.0);
+        eq29(&self.state, &mut self.last_obs);
+        let mut obs = Vec::with_capacity(12 * self.config.action_repeat);
+        for _ in 0..self.config.action_repeat {
+            obs.extend_from_slice(&self.last_obs);
+        }
+        let d = (self.state.position - self.target).norm();
+        Ok((obs, Info::new().with(TRACKING_ERROR, d)))
+    }
+
+    fn step(&mut self, action: &Vec<f32>) -> Result<Step<Vec<f32>>, EnvError> {
+        if !self.live {
+            return Err(EnvError::NeedsReset);
+        }
+        let cmd = rotor_command(action, &self.config.params, self.config.action_policy)?;
+        let repeat = self.config.action_repeat;
+        let mut obs = vec![0.0f32; 12 * repeat];
+        let mut crashed = false;
+        for k in 0..repeat {
+            if !crashed {
+                if let Err(e) = self.sim.step(&mut self.state, &cmd) {
+                    self.live = false;
+                    return Err(e.into());
+                }
+                self.record_distance();
+                eq29(&self.state, &mut self.last_obs);
+                crashed = self.crashed();
+            }
+            obs[12 * k..12 * (k + 1)].copy_from_slice(&self.last_obs);
+        }
+        self.agent_steps += 1;
+        let c = &self.config;
+        let d = (self.state.position - self.target).norm();
+        let reward = if crashed {
+            c.crash_reward
+        } else {
+            let (phi, theta, psi) = self.state.euler_angles();
+            let a = (phi * phi + theta * theta + psi * psi).sqrt();
+            (1.0 - (c.distance_weight * d * d + c.angle_weight * a)).tanh()
+        };
+        let truncated = !crashed && self.agent_steps >= self.max_agent_steps;
+        let mut info = Info::new().with(TRACKING_ERROR, d);
+        if crashed || truncated {
+            self.live = false;
+            self.end_info(&mut info, crashed);
+        }
+        Ok(Step {
+            obs,
+            reward,
+            terminated: crashed,
+            truncated,
+            info,
+        })
+    }
+}

@@ -1,0 +1,288 @@
+//! The `quad-target` and `quad-hover-crazyflie` tasks.
+
+use kestrel_core::{Env, EnvError, Info, check_env};
+use kestrel_quad::target::{CRASHED, EPISODE_RMSE, TRACKING_ERROR, TRACKING_RMSE};
+use kestrel_quad::{
+    CommandPolicy, CrazyflieHoverEnv, HoverConfig, QuadSim, QuadState, QuadTargetConfig,
+    QuadTargetEnv, SimConfig, evaluate_pid_on_hover, evaluate_pid_on_target, seed_quadcopter,
+};
+use nalgebra::Vector3;
+
+#[test]
+fn both_tasks_pass_check_env() {
+    for seed in [0, 1, 2] {
+        check_env(&mut QuadTargetEnv::paper(), seed).unwrap();
+        check_env(&mut CrazyflieHoverEnv::standard(), seed).unwrap();
+    }
+    let mut c = QuadTargetConfig::default();
+    c.start_position_noise = 0.3;
+    c.start_attitude_noise = 0.1;
+    check_env(&mut QuadTargetEnv::new(c).unwrap(), 3).unwrap();
+}
+
+fn eq29(s: &QuadState) -> [f32; 12] {
+    let (r, p, y) = s.euler_angles();
+    [
+        s.position.x,
+        s.position.y,
+        s.position.z,
+        r.sin(),
+        r.cos(),
+        p.sin(),
+        p.cos(),
+        y.sin(),
+        y.cos(),
+        s.velocity.x,
+        s.velocity.y,
+        s.velocity.z,
+    ]
+    .map(|v| v as f32)
+}
+
+#[test]
+fn target_observation_is_three_stacked_eq29_states() {
+    let mut env = QuadTargetEnv::paper();
+    let (obs, info) = env.reset(Some(7)).unwrap();
+    let start = [0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+    assert_eq!(obs.len(), 36);
+    for k in 0..3 {
+        assert_eq!(obs[12 * k..12 * (k + 1)], start);
+    }
+    assert_eq!(info.get(TRACKING_ERROR), Some(9.0));
+    // The same physics, stepped by hand, fills the three slots in order.
+    let action = vec![0.2f32, -0.1, 0.3, 0.0];
+    let omega: [f64; 4] = std::array::from_fn(|i| (f64::from(action[i]) + 1.0) * 450.0);
+    let sim = QuadSim::new(seed_quadcopter(), SimConfig::default()).unwrap();
+    let mut s = QuadState::at_rest(Vector3::new(0.0, 0.0, 1.0));
+    let step = env.step(&action).unwrap();
+    for k in 0..3 {
+        sim.step(&mut s, &omega).unwrap();
+        assert_eq!(step.obs[12 * k..12 * (k + 1)], eq29(&s));
+    }
+    // Reward eq. 31–35 at the final state.
+    let (r, p, y) = s.euler_angles();
+    let d = (s.position - Vector3::new(0.0, 0.0, 10.0)).norm();
+    let a = (r * r + p * p + y * y).sqrt();
+    assert_eq!(step.reward, (1.0 - (0.004 * d * d + 0.008 * a)).tanh());
+    assert_eq!(step.info.get(TRACKING_ERROR), Some(d));
+    assert!(!step.done());
+}
+
+#[test]
+fn zero_thrust_crashes_with_minus_100() {
+    let mut env = QuadTargetEnv::paper();
+    env.reset(Some(0)).unwrap();
+    let mut steps = 0;
+    let last = loop {
+        steps += 1;
+        let s = env.step(&vec![-1.0; 4]).unwrap();
+        if s.done() {
+            break s;
+        }
+        assert!(s.reward > 0.0);
+    };
+    // Free fall from 1 m to 0.15 m takes √(2·0.85/9.81) ≈ 0.416 s (with drag, a bit more):
+    // the 42nd physics step, the last one of agent step 14.
+    let sim = QuadSim::new(seed_quadcopter(), SimConfig::default()).unwrap();
+    let mut s = QuadState::at_rest(Vector3::new(0.0, 0.0, 1.0));
+    let mut k = 0;
+    while s.position.z >= 0.15 {
+        sim.step(&mut s, &[0.0; 4]).unwrap();
+        k += 1;
+    }
+    assert_eq!(k, 42);
+    assert_eq!(steps, 14);
+    assert_eq!(last.obs[24..36], eq29(&s));
+    assert!(last.terminated && !last.truncated);
+    assert_eq!(last.reward, -100.0);
+    assert_eq!(last.info.success(), Some(false));
+    assert_eq!(last.info.flag(CRASHED), Some(true));
+    // A start at 0.1506 m crashes in the 2nd physics step: slot 3 repeats slot 2.
+    let mut c = QuadTargetConfig::default();
+    c.start = [0.0, 0.0, 0.1506];
+    let mut low = QuadTargetEnv::new(c).unwrap();
+    low.reset(Some(0)).unwrap();
+    let s = low.step(&vec![-1.0; 4]).unwrap();
+    assert!(s.terminated);
+    assert!(s.obs[2] >= 0.15 && s.obs[14] < 0.15);
+    assert_eq!(s.obs[24..36], s.obs[12..24]);
+    assert_eq!(env.step(&vec![0.0; 4]), Err(EnvError::NeedsReset));
+}
+
+#[test]
+fn roll_differential_crashes_on_tilt() {
+    let mut env = QuadTargetEnv::paper();
+    env.reset(None).unwrap();
+    // + layout: rotor 1 fast, rotor 3 slow → positive roll past π/3.
+    let last = loop {
+        let s = env.step(&vec![-0.2, 0.0, -0.2, -0.4]).unwrap();
+        if s.done() {
+            break s;
+        }
+    };
+    assert!(last.terminated && last.reward == -100.0);
+    let (roll, _, _) = env.state().euler_angles();
+    assert!(roll > std::f64::consts::FRAC_PI_3 && env.state().position.z > 0.15);
+}
+
+#[test]
+fn malformed_actions_are_rejected_or_clipped() {
+    let mut env = QuadTargetEnv::paper();
+    assert_eq!(env.step(&vec![0.0; 4]), Err(EnvError::NeedsReset));
+    env.reset(Some(0)).unwrap();
+    assert_eq!(
+        env.step(&vec![0.0; 3]),
+        Err(EnvError::ActionShape {
+            expected: 4,
+            got: 3
+        })
+    );
+    assert!(matches!(
+        env.step(&vec![0.0, f32::NAN, 0.0, 0.0]),
+        Err(EnvError::NonFiniteAction { index: 1, .. })
+    ));
+    assert!(matches!(
+        env.step(&vec![0.0, 0.0, 1.5, 0.0]),
+        Err(EnvError::ActionOutOfBounds { index: 2, .. })
+    ));
+    let mut c = QuadTargetConfig::default();
+    c.action_policy = CommandPolicy::Clip;
+    let mut clip = QuadTargetEnv::new(c).unwrap();
+    clip.reset(Some(0)).unwrap();
+    let a = clip.step(&vec![2.0, -3.0, 1.0, 0.0]).unwrap();
+    env.reset(Some(0)).unwrap();
+    let b = env.step(&vec![1.0, -1.0, 1.0, 0.0]).unwrap();
+    assert_eq!(a, b);
+    let mut hover = CrazyflieHoverEnv::standard();
+    hover.reset(Some(0)).unwrap();
+    assert!(hover.step(&vec![0.0; 5]).is_err());
+    assert!(hover.step(&vec![f32::INFINITY, 0.0, 0.0, 0.0]).is_err());
+}
+
+#[test]
+fn pid_baseline_on_quad_target() {
+    // The paper's fixed start (deterministic: every episode is the same) and a randomized
+    // start (±0.5 m per axis, ±10° per angle), 100 episodes each.
+    let mut env = QuadTargetEnv::paper();
+    let paper = evaluate_pid_on_target(&mut env, 100, 0).unwrap();
+    let mut c = QuadTargetConfig::default();
+    c.start_position_noise = 0.5;
+    c.start_attitude_noise = 10f64.to_radians();
+    let mut env = QuadTargetEnv::new(c).unwrap();
+    let random = evaluate_pid_on_target(&mut env, 100, 0).unwrap();
+    println!("PID on quad-target, paper start: {paper:?}");
+    println!("PID on quad-target, randomized start: {random:?}");
+    for r in [paper, random] {
+        assert_eq!(r.episodes, 100);
+        assert!(r.success_rate >= 0.95, "{r:?}");
+        assert!(r.tracking_rmse < 0.05, "{r:?}");
+        // The climb of 9 m dominates the whole-episode RMSE.
+        assert!(r.episode_rmse > 1.0 && r.episode_rmse < 4.0, "{r:?}");
+    }
+}
+
+#[test]
+fn target_episode_is_truncated_at_15_s_with_success() {
+    let mut env = QuadTargetEnv::paper();
+    assert_eq!(env.max_episode_steps(), 500);
+    let mut agent = kestrel_quad::PidAgent::new(&env.config().params, env.agent_dt()).unwrap();
+    env.reset(Some(0)).unwrap();
+    let mut n = 0;
+    let last = loop {
+        n += 1;
+        let a = agent.act(env.state(), &env.target());
+        let s = env.step(&a).unwrap();
+        if s.done() {
+            break s;
+        }
+        assert!(s.info.success().is_none());
+    };
+    assert_eq!(n, 500);
+    assert!(last.truncated && !last.terminated);
+    assert_eq!(last.info.success(), Some(true));
+    assert!(last.info.get(TRACKING_RMSE).unwrap() < 0.05);
+    assert!(last.info.get(EPISODE_RMSE).unwrap() > 1.0);
+    // A target placed out of reach within 15 s is a failure without a crash.
+    let mut c = QuadTargetConfig::default();
+    c.target = [0.0, 0.0, 60.0];
+    let mut far = QuadTargetEnv::new(c).unwrap();
+    far.reset(Some(0)).unwrap();
+    agent.reset();
+    let last = loop {
+        let a = agent.act(far.state(), &far.target());
+        let s = far.step(&a).unwrap();
+        if s.done() {
+            break s;
+        }
+    };
+    assert!(last.truncated);
+    assert_eq!(last.info.success(), Some(false));
+    assert_eq!(last.info.flag(CRASHED), Some(false));
+}
+
+#[test]
+fn hover_resets_are_seeded_and_randomized() {
+    let mut env = CrazyflieHoverEnv::standard();
+    let (a, _) = env.reset(Some(5)).unwrap();
+    let (b, _) = env.reset(Some(5)).unwrap();
+    let (c, _) = env.reset(Some(6)).unwrap();
+    let (d, _) = env.reset(None).unwrap();
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+    assert_ne!(c, d);
+    assert_eq!(a.len(), 22);
+    let cfg = HoverConfig::default();
+    for _ in 0..50 {
+        env.reset(None).unwrap();
+        let s = env.state();
+        let e = s.position - env.target();
+        assert!(e.amax() <= cfg.init_position);
+        let (r, p, _) = s.euler_angles();
+        assert!(r.abs() <= cfg.init_tilt + 1e-9 && p.abs() <= cfg.init_tilt + 1e-9);
+    }
+}
+
+#[test]
+fn hover_reward_is_highest_at_the_set_point() {
+    let mut c = HoverConfig::default();
+    c.init_position = 0.0;
+    c.init_velocity = 0.0;
+    c.init_tilt = 0.0;
+    c.init_yaw = 0.0;
+    c.init_rates = 0.0;
+    let mut env = CrazyflieHoverEnv::new(c).unwrap();
+    env.reset(Some(0)).unwrap();
+    let hover = env.action_for(&[c.params.hover_omega(); 4]);
+    let s = env.step(&hover).unwrap();
+    // At the set point with the hover action every cost term is (nearly) zero.
+    assert!((s.reward - 1.0).abs() < 1e-6, "{}", s.reward);
+    assert!(s.obs[..3].iter().all(|v| v.abs() < 1e-6));
+    c.init_position = 0.5;
+    let mut off = CrazyflieHoverEnv::new(c).unwrap();
+    off.reset(Some(0)).unwrap();
+    let e2 = (off.state().position - off.target()).norm_squared();
+    let s = off.step(&hover).unwrap();
+    assert!(s.reward < 1.0 - 0.9 * e2);
+}
+
+#[test]
+fn pid_baseline_on_crazyflie_hover() {
+    let mut env = CrazyflieHoverEnv::standard();
+    let r = evaluate_pid_on_hover(&mut env, 100, 0).unwrap();
+    println!("PID on quad-hover-crazyflie: {r:?}");
+    assert!(r.success_rate >= 0.9, "{r:?}");
+    // Random actions crash quickly.
+    let mut env = CrazyflieHoverEnv::standard();
+    env.reset(Some(1)).unwrap();
+    let mut steps = 0;
+    loop {
+        steps += 1;
+        let s = env.step(&vec![1.0, -1.0, 1.0, -1.0]).unwrap();
+        if s.done() {
+            assert!(s.terminated && s.info.success() == Some(false));
+            assert_eq!(s.info.get(Info::SUCCESS), Some(0.0));
+            break;
+        }
+    }
+    assert!(steps < 100);
+}
