@@ -1,0 +1,141 @@
+//! Env names for the CLI registry.
+//!
+//! | name | dimension | actions | scenario |
+//! |---|---|---|---|
+//! | `di-s1` … `di-s4` | 3-D | 6 discrete | 1–4 |
+//! | `di2d-s1` … `di2d-s4` | 2-D | 4 discrete | 1–4 |
+//! | `di-s1-cont` … `di-s4-cont` | 3-D | `[−1, 1]^3` | 1–4 |
+//! | `di2d-s1-cont` … `di2d-s4-cont` | 2-D | `[−1, 1]^2` | 1–4 |
+
+use kestrel_core::{DynContinuousEnv, DynDiscreteEnv};
+
+use crate::env::{Continuous, Discrete, KinoEnv};
+use crate::error::DiError;
+use crate::scenario::Scenario;
+
+/// The discrete-action env names.
+pub const DISCRETE_ENV_NAMES: [&str; 8] = [
+    "di-s1", "di-s2", "di-s3", "di-s4", "di2d-s1", "di2d-s2", "di2d-s3", "di2d-s4",
+];
+
+/// The continuous-action env names.
+pub const CONTINUOUS_ENV_NAMES: [&str; 8] = [
+    "di-s1-cont",
+    "di-s2-cont",
+    "di-s3-cont",
+    "di-s4-cont",
+    "di2d-s1-cont",
+    "di2d-s2-cont",
+    "di2d-s3-cont",
+    "di2d-s4-cont",
+];
+
+/// A parsed env name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EnvName {
+    /// 2 or 3.
+    pub dim: usize,
+    /// The scenario.
+    pub scenario: Scenario,
+    /// Continuous actions (`-cont`).
+    pub continuous: bool,
+}
+
+impl EnvName {
+    /// Parses `di-sN`, `di2d-sN`, with an optional `-cont` suffix.
+    pub fn parse(name: &str) -> Option<Self> {
+        let (base, continuous) = match name.strip_suffix("-cont") {
+            Some(b) => (b, true),
+            None => (name, false),
+        };
+        let (dim, rest) = if let Some(r) = base.strip_prefix("di2d-s") {
+            (2, r)
+        } else {
+            (3, base.strip_prefix("di-s")?)
+        };
+        let n: usize = rest.parse().ok()?;
+        if rest.len() != 1 {
+            return None;
+        }
+        Some(Self {
+            dim,
+            scenario: Scenario::from_number(n)?,
+            continuous,
+        })
+    }
+}
+
+fn unknown(name: &str, names: &[&str]) -> DiError {
+    DiError::config(
+        "env",
+        format!("unknown env `{name}`; known: {}", names.join(", ")),
+    )
+}
+
+/// Builds a discrete-action env by name (see [`DISCRETE_ENV_NAMES`]).
+pub fn make_discrete(name: &str) -> Result<DynDiscreteEnv, DiError> {
+    match EnvName::parse(name) {
+        Some(EnvName {
+            dim: 2,
+            scenario,
+            continuous: false,
+        }) => Ok(Box::new(KinoEnv::<2, Discrete>::scenario(scenario)?)),
+        Some(EnvName {
+            dim: 3,
+            scenario,
+            continuous: false,
+        }) => Ok(Box::new(KinoEnv::<3, Discrete>::scenario(scenario)?)),
+        _ => Err(unknown(name, &DISCRETE_ENV_NAMES)),
+    }
+}
+
+/// Builds a continuous-action env by name (see [`CONTINUOUS_ENV_NAMES`]).
+pub fn make_continuous(name: &str) -> Result<DynContinuousEnv, DiError> {
+    match EnvName::parse(name) {
+        Some(EnvName {
+            dim: 2,
+            scenario,
+            continuous: true,
+        }) => Ok(Box::new(KinoEnv::<2, Continuous>::scenario(scenario)?)),
+        Some(EnvName {
+            dim: 3,
+            scenario,
+            continuous: true,
+        }) => Ok(Box::new(KinoEnv::<3, Continuous>::scenario(scenario)?)),
+        _ => Err(unknown(name, &CONTINUOUS_ENV_NAMES)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kestrel_core::Env;
+
+    #[test]
+    fn every_name_builds_with_the_right_spaces() {
+        for name in DISCRETE_ENV_NAMES {
+            let env = make_discrete(name).unwrap();
+            let p = EnvName::parse(name).unwrap();
+            assert_eq!(env.action_space().as_discrete(), Some(2 * p.dim));
+            assert!(make_continuous(name).is_err());
+        }
+        for name in CONTINUOUS_ENV_NAMES {
+            let env = make_continuous(name).unwrap();
+            let p = EnvName::parse(name).unwrap();
+            assert_eq!(env.action_space().flat_dim(), p.dim);
+            assert!(make_discrete(name).is_err());
+        }
+        let dims: Vec<usize> = DISCRETE_ENV_NAMES
+            .iter()
+            .map(|n| make_discrete(n).unwrap().observation_space().flat_dim())
+            .collect();
+        assert_eq!(dims, [6, 9, 9, 12, 4, 6, 6, 8]);
+        for bad in ["di-s5", "di-s0", "di-s11", "di3d-s1", "di-s1-con", ""] {
+            assert!(EnvName::parse(bad).is_none(), "{bad}");
+            assert!(matches!(
+                make_discrete(bad),
+                Err(DiError::Config { field: "env", .. })
+            ));
+        }
+    }
+}
