@@ -222,6 +222,69 @@ where
     })
 }
 
+/// Options every learner's `train` function takes: the budget, the seed, evaluation,
+/// and where to write the run.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct TrainOptions {
+    /// Env steps to train for.
+    pub total_steps: u64,
+    /// Root seed of the run (network init, exploration, env, evaluation).
+    pub seed: u64,
+    /// Evaluate every this many env steps (0: never during training).
+    pub eval_every: u64,
+    /// Episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Run directory for config, logs and checkpoints; `None` writes nothing.
+    pub run_dir: Option<PathBuf>,
+    /// Write a checkpoint every this many steps (0: only at the end, if `run_dir` is set).
+    pub checkpoint_every: u64,
+    /// Print a log line after each evaluation.
+    pub verbose: bool,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        Self {
+            total_steps: 100_000,
+            seed: 0,
+            eval_every: 5_000,
+            eval_episodes: 10,
+            run_dir: None,
+            checkpoint_every: 0,
+            verbose: false,
+        }
+    }
+}
+
+/// What a training run returns.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrainReport {
+    /// Env steps taken.
+    pub steps: u64,
+    /// Training episodes finished.
+    pub episodes: u64,
+    /// Every evaluation, in order.
+    pub evals: Vec<EvalRecord>,
+    /// Every finished training episode, in order.
+    pub episodes_log: Vec<EpisodeRecord>,
+    /// Seconds of wall time.
+    pub wall_time: f64,
+    /// True if a callback (early stopping) ended the run before `total_steps`.
+    pub stopped_early: bool,
+}
+
+impl TrainReport {
+    /// The last evaluation, if any.
+    pub fn last_eval(&self) -> Option<&EvalRecord> {
+        self.evals.last()
+    }
+
+    /// The best mean evaluation return, if any.
+    pub fn best_eval_return(&self) -> Option<f64> {
+        self.evals.iter().map(|e| e.mean_return).reduce(f64::max)
+    }
+}
+
 /// What a callback asks the loop to do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Control {

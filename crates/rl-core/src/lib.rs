@@ -64,5 +64,8 @@ pub mod wrappers;
 pub use check::{CheckError, CheckReport, check_env};
 pub use env::{DynContinuousEnv, DynDiscreteEnv, Env, Info, Step};
 pub use error::{EnvError, Result};
+pub use harness::{
+    Callback, Control, EpisodeRecord, EvalRecord, RunDir, TrainOptions, TrainReport, evaluate,
+};
 pub use seed::{KRng, SeedStream};
 pub use space::{BoxSpace, Space, SpaceValue};
