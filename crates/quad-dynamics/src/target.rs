@@ -136,6 +136,13 @@ impl QuadTargetConfig {
                 });
             }
         }
+        if self.crash_tilt > std::f64::consts::PI {
+            return Err(QuadError::InvalidParam {
+                name: "crash_tilt",
+                value: self.crash_tilt,
+                reason: "must be in [0, π]",
+            });
+        }
         if self.action_repeat == 0 || self.action_repeat > 1000 {
             return Err(QuadError::InvalidParam {
                 name: "action_repeat",
@@ -191,19 +198,56 @@ pub fn normalize_rotor_speeds(omega: &[f64; 4], params: &QuadParams) -> [f32; 4]
     })
 }
 
-/// The eq. 29 state vector.
-fn eq29(s: &QuadState, out: &mut [f32]) {
-    let (phi, theta, psi) = s.euler_angles();
+/// `(sin φ, cos φ, sin θ, cos θ, sin ψ, cos ψ)` of the Z-Y-X Euler angles, read off the
+/// rotation matrix without inverse trigonometry (`R₃₁ = −sin θ`, `R₃₂ = cos θ sin φ`,
+/// `R₃₃ = cos θ cos φ`, `R₂₁ = cos θ sin ψ`, `R₁₁ = cos θ cos ψ`).
+pub fn euler_sin_cos(attitude: &UnitQuaternion<f64>) -> [f64; 6] {
+    let q = attitude.quaternion();
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    let r11 = 1.0 - 2.0 * (y * y + z * z);
+    let r21 = 2.0 * (x * y + w * z);
+    let r31 = 2.0 * (x * z - w * y);
+    let r32 = 2.0 * (y * z + w * x);
+    let r33 = 1.0 - 2.0 * (x * x + y * y);
+    let c_theta = r32.hypot(r33);
+    let c_psi = r21.hypot(r11);
+    if c_theta > 1e-9 && c_psi > 1e-9 {
+        let s_theta = (-r31).clamp(-1.0, 1.0);
+        [
+            r32 / c_theta,
+            r33 / c_theta,
+            s_theta,
+            c_theta.min(1.0),
+            r21 / c_psi,
+            r11 / c_psi,
+        ]
+    } else {
+        // Gimbal lock: let nalgebra pick the angles.
+        let (phi, theta, psi) = attitude.euler_angles();
+        [
+            phi.sin(),
+            phi.cos(),
+            theta.sin(),
+            theta.cos(),
+            psi.sin(),
+            psi.cos(),
+        ]
+    }
+}
+
+/// The eq. 29 state vector; returns the Euler sines and cosines it used.
+fn eq29(s: &QuadState, out: &mut [f32]) -> [f64; 6] {
+    let t = euler_sin_cos(&s.attitude);
     let vals = [
         s.position.x,
         s.position.y,
         s.position.z,
-        phi.sin(),
-        phi.cos(),
-        theta.sin(),
-        theta.cos(),
-        psi.sin(),
-        psi.cos(),
+        t[0],
+        t[1],
+        t[2],
+        t[3],
+        t[4],
+        t[5],
         s.velocity.x,
         s.velocity.y,
         s.velocity.z,
@@ -211,6 +255,7 @@ fn eq29(s: &QuadState, out: &mut [f32]) {
     for (o, v) in out.iter_mut().zip(vals) {
         *o = v as f32;
     }
+    t
 }
 
 /// The `quad-target` task as an [`Env`] (see the module docs).
@@ -233,6 +278,7 @@ pub struct QuadTargetEnv {
     last_far: usize,
     sum_sq: f64,
     last_obs: [f32; 12],
+    cos_crash_tilt: f64,
 }
 
 impl QuadTargetEnv {
@@ -283,6 +329,7 @@ impl QuadTargetEnv {
             last_far: 0,
             sum_sq: 0.0,
             last_obs: [0.0; 12],
+            cos_crash_tilt: config.crash_tilt.cos(),
         })
     }
 
@@ -321,11 +368,10 @@ impl QuadTargetEnv {
         self.max_agent_steps
     }
 
-    fn crashed(&self) -> bool {
-        let (phi, theta, _) = self.state.euler_angles();
-        self.state.position.z < self.config.crash_altitude
-            || phi.abs() > self.config.crash_tilt
-            || theta.abs() > self.config.crash_tilt
+    /// Crash test from the Euler cosines: `|φ| > π/3 ⇔ cos φ < 1/2` (and the same for θ).
+    fn crashed(&self, trig: &[f64; 6]) -> bool {
+        let c = self.cos_crash_tilt;
+        self.state.position.z < self.config.crash_altitude || trig[1] < c || trig[3] < c
     }
 
     fn record_distance(&mut self) -> f64 {
@@ -423,8 +469,8 @@ impl Env for QuadTargetEnv {
                     return Err(e.into());
                 }
                 self.record_distance();
-                eq29(&self.state, &mut self.last_obs);
-                crashed = self.crashed();
+                let trig = eq29(&self.state, &mut self.last_obs);
+                crashed = self.crashed(&trig);
             }
             obs[12 * k..12 * (k + 1)].copy_from_slice(&self.last_obs);
         }

@@ -39,6 +39,13 @@ fn eq29(s: &QuadState) -> [f32; 12] {
     .map(|v| v as f32)
 }
 
+fn close(a: &[f32], b: &[f32]) {
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(b) {
+        assert!((x - y).abs() <= 1e-6, "{a:?} vs {b:?}");
+    }
+}
+
 #[test]
 fn target_observation_is_three_stacked_eq29_states() {
     let mut env = QuadTargetEnv::paper();
@@ -57,7 +64,7 @@ fn target_observation_is_three_stacked_eq29_states() {
     let step = env.step(&action).unwrap();
     for k in 0..3 {
         sim.step(&mut s, &omega).unwrap();
-        assert_eq!(step.obs[12 * k..12 * (k + 1)], eq29(&s));
+        close(&step.obs[12 * k..12 * (k + 1)], &eq29(&s));
     }
     // Reward eq. 31–35 at the final state.
     let (r, p, y) = s.euler_angles();
@@ -92,7 +99,7 @@ fn zero_thrust_crashes_with_minus_100() {
     }
     assert_eq!(k, 42);
     assert_eq!(steps, 14);
-    assert_eq!(last.obs[24..36], eq29(&s));
+    close(&last.obs[24..36], &eq29(&s));
     assert!(last.terminated && !last.truncated);
     assert_eq!(last.reward, -100.0);
     assert_eq!(last.info.success(), Some(false));
@@ -285,4 +292,35 @@ fn pid_baseline_on_crazyflie_hover() {
         }
     }
     assert!(steps < 100);
+}
+
+mod trig {
+    use kestrel_quad::target::euler_sin_cos;
+    use nalgebra::UnitQuaternion;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn euler_sin_cos_matches_the_angles(w in -1.0f64..1.0, x in -1.0f64..1.0, y in -1.0f64..1.0, z in -1.0f64..1.0) {
+            let q = nalgebra::Quaternion::new(w, x, y, z);
+            prop_assume!(q.norm() > 1e-3);
+            let q = UnitQuaternion::from_quaternion(q);
+            let (r, p, yw) = q.euler_angles();
+            let expect = [r.sin(), r.cos(), p.sin(), p.cos(), yw.sin(), yw.cos()];
+            let got = euler_sin_cos(&q);
+            for (a, b) in got.iter().zip(&expect) {
+                prop_assert!((a - b).abs() < 1e-7, "{got:?} vs {expect:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn gimbal_lock_falls_back() {
+        let q = UnitQuaternion::from_euler_angles(0.3, std::f64::consts::FRAC_PI_2, -0.2);
+        let t = euler_sin_cos(&q);
+        assert!((t[2] - 1.0).abs() < 1e-9 && t[3].abs() < 1e-6);
+        assert!(t.iter().all(|v| v.is_finite()));
+    }
 }

@@ -1,0 +1,86 @@
+//! The in-crate twin of the `quad_step` fuzz target: arbitrary parameters, states,
+//! commands and time steps give a finite next state or a typed error, never a panic or a
+//! silent NaN, and a failed step leaves the state alone.
+
+use kestrel_quad::{CascadePid, CommandPolicy, Layout, QuadParams, QuadSim, QuadState, SimConfig};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use proptest::prelude::*;
+
+/// Any f64 (NaN, infinities, huge and tiny values) a quarter of the time, otherwise a
+/// value within a factor of 2 of `typical`.
+fn value(typical: f64) -> impl Strategy<Value = f64> {
+    prop_oneof![1 => any::<f64>(), 3 => (0.0f64..2.0).prop_map(move |f| typical * f)]
+}
+
+fn bits(s: &QuadState) -> Vec<u64> {
+    let q = s.attitude.quaternion();
+    [
+        s.position.as_slice(),
+        s.velocity.as_slice(),
+        q.coords.as_slice(),
+        s.body_rates.as_slice(),
+        &s.rotor_speeds,
+    ]
+    .concat()
+    .iter()
+    .map(|v| v.to_bits())
+    .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    #[test]
+    fn arbitrary_inputs_never_panic_or_leak_nan(
+        seed_preset in any::<bool>(),
+        x_layout in any::<bool>(),
+        clip in any::<bool>(),
+        use_pid in any::<bool>(),
+        phys in proptest::collection::vec(value(1.0), 12),
+        st in proptest::collection::vec(value(1.0), 17),
+        cmd in proptest::collection::vec(value(0.5), 4),
+        steps in 1usize..20,
+    ) {
+        let base = if seed_preset { QuadParams::seed_quadcopter() } else { QuadParams::crazyflie2() };
+        let mut p = base;
+        p.mass *= phys[0];
+        p.inertia = [p.inertia[0] * phys[1], p.inertia[1] * phys[2], p.inertia[2] * phys[3]];
+        p.arm_length *= phys[4];
+        p.layout = if x_layout { Layout::X } else { Layout::Plus };
+        p.k_t *= phys[5];
+        p.k_d *= phys[6];
+        p.translational_drag = phys[7] * 0.1;
+        p.omega_max *= phys[8];
+        p.motor_tau = if phys[9] > 1.0 { Some(phys[9] * 0.02) } else { None };
+        p.gravity *= phys[10];
+        let mut config = SimConfig::default().with_dt(phys[11] * 0.01);
+        if clip {
+            config = config.with_command_policy(CommandPolicy::Clip);
+        }
+        let Ok(sim) = QuadSim::new(p, config) else { return Ok(()) };
+        let mut state = QuadState {
+            position: Vector3::new(st[0], st[1], st[2]),
+            velocity: Vector3::new(st[3], st[4], st[5]),
+            attitude: UnitQuaternion::new_unchecked(Quaternion::new(st[6], st[7] - 1.0, st[8] - 1.0, st[9] - 1.0)),
+            body_rates: Vector3::new(st[10] - 1.0, st[11] - 1.0, st[12] - 1.0),
+            rotor_speeds: [st[13], st[14], st[15], st[16]].map(|v| v * p.omega_max),
+        };
+        let mut pid = CascadePid::for_params(&p).ok();
+        let target = Vector3::new(1.0, -1.0, 2.0);
+        for _ in 0..steps {
+            let command = match (&mut pid, use_pid) {
+                (Some(pid), true) => pid.position_control(&state, &target, 0.0, sim.dt()),
+                _ => [cmd[0], cmd[1], cmd[2], cmd[3]].map(|c| c * p.omega_max),
+            };
+            let before = bits(&state);
+            if sim.step(&mut state, &command).is_ok() {
+                prop_assert!(state.is_finite());
+                prop_assert!((state.attitude.quaternion().norm() - 1.0).abs() < 1e-9);
+                prop_assert!(state.body_rates.norm() <= sim.config().max_body_rate);
+            } else {
+                prop_assert_eq!(bits(&state), before);
+                break;
+            }
+        }
+    }
+}
