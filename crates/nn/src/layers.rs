@@ -1,0 +1,1149 @@
+//! Layers with explicit `forward` (caching what `backward` needs) and `backward` (accumulating
+//! parameter gradients, returning the input gradient).
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::error::{NnError, Result, shape_err};
+use crate::init::{Init, init_params};
+use crate::linalg::{gemm, matvec};
+use crate::params::{Param, Parameters};
+use crate::tensor::Tensor;
+
+/// Batches below this size take the matrix-vector path instead of faer.
+const MATVEC_MAX_BATCH: usize = 4;
+
+/// `out[b, :] = bias + w · x[b, :]` for `x: [batch, in]`, `w: [out, in]`, `out: [batch, out]`.
+pub(crate) fn linear_apply(
+    x: &[f32],
+    batch: usize,
+    w: &[f32],
+    bias: Option<&[f32]>,
+    n_in: usize,
+    n_out: usize,
+    out: &mut [f32],
+) {
+    if batch < MATVEC_MAX_BATCH {
+        for b in 0..batch {
+            matvec(
+                w,
+                &x[b * n_in..(b + 1) * n_in],
+                bias,
+                &mut out[b * n_out..(b + 1) * n_out],
+            );
+        }
+        return;
+    }
+    match bias {
+        Some(bias) => {
+            for r in out.chunks_exact_mut(n_out.max(1)) {
+                r.copy_from_slice(bias);
+            }
+        }
+        None => out.fill(0.0),
+    }
+    gemm(batch, n_out, n_in, x, false, w, true, out, true, 1.0);
+}
+
+/// A fully connected layer `y = x Wᵀ + b`, with `W: [out, in]` and `b: [out]` (PyTorch's layout).
+/// Input `[batch, in]`, output `[batch, out]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Linear {
+    /// `[out_features, in_features]`.
+    pub weight: Param,
+    /// `[out_features]`.
+    pub bias: Param,
+    input: Tensor,
+    cached: bool,
+}
+
+impl Linear {
+    /// A layer with PyTorch's default init ([`Init::UniformFanIn`]), seeded.
+    pub fn new(in_features: usize, out_features: usize, seed: u64) -> Self {
+        Self::with_init(in_features, out_features, Init::UniformFanIn, seed)
+    }
+
+    /// A layer with the given init, seeded.
+    pub fn with_init(in_features: usize, out_features: usize, init: Init, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Self::with_rng(in_features, out_features, init, &mut rng)
+    }
+
+    pub(crate) fn with_rng(
+        in_features: usize,
+        out_features: usize,
+        init: Init,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
+        let mut w = Tensor::zeros(&[out_features, in_features]);
+        let mut b = Tensor::zeros(&[out_features]);
+        init_params(init, &mut w, &mut b, rng);
+        Self {
+            weight: Param::new(w),
+            bias: Param::new(b),
+            input: Tensor::default(),
+            cached: false,
+        }
+    }
+
+    /// Number of inputs.
+    pub fn in_features(&self) -> usize {
+        self.weight.value.cols()
+    }
+
+    /// Number of outputs.
+    pub fn out_features(&self) -> usize {
+        self.weight.value.rows()
+    }
+
+    fn check_input(&self, x: &Tensor) -> Result<usize> {
+        if x.ndim() != 2 || x.cols() != self.in_features() {
+            return Err(shape_err(
+                format!("Linear({}->{})", self.in_features(), self.out_features()),
+                &[x.rows(), self.in_features()],
+                x.shape(),
+            ));
+        }
+        Ok(x.rows())
+    }
+
+    fn apply(&self, x: &Tensor) -> Result<Tensor> {
+        let b = self.check_input(x)?;
+        let mut out = Tensor::zeros(&[b, self.out_features()]);
+        linear_apply(
+            x.data(),
+            b,
+            self.weight.value.data(),
+            Some(self.bias.value.data()),
+            self.in_features(),
+            self.out_features(),
+            out.data_mut(),
+        );
+        Ok(out)
+    }
+
+    /// Forward pass; caches the input for [`Linear::backward`].
+    pub fn forward(&mut self, x: &Tensor) -> Result<Tensor> {
+        let out = self.apply(x)?;
+        self.input.assign(x);
+        self.cached = true;
+        Ok(out)
+    }
+
+    /// Backward pass: accumulates `dW += gᵀ x`, `db += Σ_batch g` and returns `dx = g W`.
+    pub fn backward(&mut self, grad_out: &Tensor) -> Result<Tensor> {
+        self.backward_opt(grad_out, true, true)
+            .map(Option::unwrap_or_default)
+    }
+
+    pub(crate) fn backward_opt(
+        &mut self,
+        g: &Tensor,
+        need_input: bool,
+        need_params: bool,
+    ) -> Result<Option<Tensor>> {
+        if !self.cached {
+            return Err(NnError::NoForwardCache {
+                layer: "Linear".into(),
+            });
+        }
+        let (n_in, n_out, b) = (self.in_features(), self.out_features(), self.input.rows());
+        if g.shape() != [b, n_out] {
+            return Err(shape_err("Linear backward", &[b, n_out], g.shape()));
+        }
+        if need_params {
+            gemm(
+                n_out,
+                n_in,
+                b,
+                g.data(),
+                true,
+                self.input.data(),
+                false,
+                self.weight.grad.data_mut(),
+                true,
+                1.0,
+            );
+            let db = self.bias.grad.data_mut();
+            for r in g.data().chunks_exact(n_out.max(1)) {
+                for (d, &v) in db.iter_mut().zip(r) {
+                    *d += v;
+                }
+            }
+        }
+        if !need_input {
+            return Ok(None);
+        }
+        let mut dx = Tensor::zeros(&[b, n_in]);
+        gemm(
+            b,
+            n_in,
+            n_out,
+            g.data(),
+            false,
+            self.weight.value.data(),
+            false,
+            dx.data_mut(),
+            false,
+            1.0,
+        );
+        Ok(Some(dx))
+    }
+
+    /// Re-initializes weight and bias.
+    pub fn reinit(&mut self, init: Init, seed: u64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        init_params(init, &mut self.weight.value, &mut self.bias.value, &mut rng);
+    }
+
+    fn jvp(
+        &self,
+        x: &Tensor,
+        dx: &Tensor,
+        dp: Option<(&[f32], &[f32])>,
+    ) -> Result<(Tensor, Tensor)> {
+        let y = self.apply(x)?;
+        let (b, n_in, n_out) = (x.rows(), self.in_features(), self.out_features());
+        let mut dy = Tensor::zeros(&[b, n_out]);
+        if let Some((dw, db)) = dp {
+            for r in dy.data_mut().chunks_exact_mut(n_out.max(1)) {
+                r.copy_from_slice(db);
+            }
+            gemm(
+                b,
+                n_out,
+                n_in,
+                x.data(),
+                false,
+                dw,
+                true,
+                dy.data_mut(),
+                true,
+                1.0,
+            );
+        }
+        gemm(
+            b,
+            n_out,
+            n_in,
+            dx.data(),
+            false,
+            self.weight.value.data(),
+            true,
+            dy.data_mut(),
+            true,
+            1.0,
+        );
+        Ok((y, dy))
+    }
+}
+
+/// A 2-d convolution (cross-correlation, as `torch.nn.Conv2d`) with stride and zero padding.
+/// Input `[batch, in_channels, h, w]`, weight `[out_channels, in_channels, kh, kw]`, bias
+/// `[out_channels]`, output `[batch, out_channels, oh, ow]` with `oh = (h + 2p - kh) / s + 1`.
+/// Implemented as im2col + one GEMM per image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Conv2d {
+    /// `[out_channels, in_channels, kh, kw]`.
+    pub weight: Param,
+    /// `[out_channels]`.
+    pub bias: Param,
+    stride: usize,
+    padding: usize,
+    cols: Vec<f32>,
+    in_shape: Vec<usize>,
+    cached: bool,
+}
+
+#[derive(Clone, Copy)]
+struct ConvGeom {
+    c: usize,
+    h: usize,
+    w: usize,
+    kh: usize,
+    kw: usize,
+    s: usize,
+    p: usize,
+    oh: usize,
+    ow: usize,
+}
+
+impl ConvGeom {
+    fn ckk(&self) -> usize {
+        self.c * self.kh * self.kw
+    }
+    fn ohw(&self) -> usize {
+        self.oh * self.ow
+    }
+}
+
+/// Unfolds one image `[c, h, w]` into `cols: [c*kh*kw, oh*ow]`.
+fn im2col(x: &[f32], g: ConvGeom, cols: &mut [f32]) {
+    let ohw = g.ohw();
+    let mut row = 0;
+    for c in 0..g.c {
+        let plane = &x[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for i in 0..g.kh {
+            for j in 0..g.kw {
+                let dst = &mut cols[row * ohw..(row + 1) * ohw];
+                for oy in 0..g.oh {
+                    let iy = (oy * g.s + i) as isize - g.p as isize;
+                    let d = &mut dst[oy * g.ow..(oy + 1) * g.ow];
+                    if iy < 0 || iy >= g.h as isize {
+                        d.fill(0.0);
+                        continue;
+                    }
+                    let src = &plane[iy as usize * g.w..(iy as usize + 1) * g.w];
+                    if g.s == 1 && g.p == 0 {
+                        d.copy_from_slice(&src[j..j + g.ow]);
+                    } else {
+                        for (ox, v) in d.iter_mut().enumerate() {
+                            let ix = (ox * g.s + j) as isize - g.p as isize;
+                            *v = if ix < 0 || ix >= g.w as isize {
+                                0.0
+                            } else {
+                                src[ix as usize]
+                            };
+                        }
+                    }
+                }
+                row += 1;
+            }
+        }
+    }
+}
+
+/// Folds `cols: [c*kh*kw, oh*ow]` back, adding into `dx: [c, h, w]`.
+fn col2im(cols: &[f32], g: ConvGeom, dx: &mut [f32]) {
+    let ohw = g.ohw();
+    let mut row = 0;
+    for c in 0..g.c {
+        let plane = &mut dx[c * g.h * g.w..(c + 1) * g.h * g.w];
+        for i in 0..g.kh {
+            for j in 0..g.kw {
+                let src = &cols[row * ohw..(row + 1) * ohw];
+                for oy in 0..g.oh {
+                    let iy = (oy * g.s + i) as isize - g.p as isize;
+                    if iy < 0 || iy >= g.h as isize {
+                        continue;
+                    }
+                    let d = &mut plane[iy as usize * g.w..(iy as usize + 1) * g.w];
+                    let s = &src[oy * g.ow..(oy + 1) * g.ow];
+                    if g.s == 1 && g.p == 0 {
+                        for (a, &b) in d[j..j + g.ow].iter_mut().zip(s) {
+                            *a += b;
+                        }
+                    } else {
+                        for (ox, &v) in s.iter().enumerate() {
+                            let ix = (ox * g.s + j) as isize - g.p as isize;
+                            if ix >= 0 && (ix as usize) < g.w {
+                                d[ix as usize] += v;
+                            }
+                        }
+                    }
+                }
+                row += 1;
+            }
+        }
+    }
+}
+
+impl Conv2d {
+    /// A convolution with PyTorch's default init, seeded. `kernel` is square; see
+    /// [`Conv2d::with_init`] for the general form.
+    pub fn new(
+        in_channels: usize,
+        out_channels: usize,
+        kernel: usize,
+        stride: usize,
+        padding: usize,
+        seed: u64,
+    ) -> Result<Self> {
+        Self::with_init(
+            in_channels,
+            out_channels,
+            (kernel, kernel),
+            stride,
+            padding,
+            Init::UniformFanIn,
+            seed,
+        )
+    }
+
+    /// A convolution with a `(kh, kw)` kernel and the given init. Errors on a zero size or
+    /// stride.
+    pub fn with_init(
+        in_channels: usize,
+        out_channels: usize,
+        kernel: (usize, usize),
+        stride: usize,
+        padding: usize,
+        init: Init,
+        seed: u64,
+    ) -> Result<Self> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Self::with_rng(
+            in_channels,
+            out_channels,
+            kernel,
+            stride,
+            padding,
+            init,
+            &mut rng,
+        )
+    }
+
+    pub(crate) fn with_rng(
+        in_channels: usize,
+        out_channels: usize,
+        kernel: (usize, usize),
+        stride: usize,
+        padding: usize,
+        init: Init,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Self> {
+        if in_channels == 0 || out_channels == 0 || kernel.0 == 0 || kernel.1 == 0 || stride == 0 {
+            return Err(NnError::InvalidArgument(format!(
+                "Conv2d: channels {in_channels}->{out_channels}, kernel {kernel:?} and stride \
+                 {stride} must all be positive"
+            )));
+        }
+        let mut w = Tensor::zeros(&[out_channels, in_channels, kernel.0, kernel.1]);
+        let mut b = Tensor::zeros(&[out_channels]);
+        init_params(init, &mut w, &mut b, rng);
+        Ok(Self {
+            weight: Param::new(w),
+            bias: Param::new(b),
+            stride,
+            padding,
+            cols: Vec::new(),
+            in_shape: Vec::new(),
+            cached: false,
+        })
+    }
+
+    /// Input channels.
+    pub fn in_channels(&self) -> usize {
+        self.weight.value.shape()[1]
+    }
+
+    /// Output channels.
+    pub fn out_channels(&self) -> usize {
+        self.weight.value.shape()[0]
+    }
+
+    /// `(kh, kw)`.
+    pub fn kernel(&self) -> (usize, usize) {
+        (self.weight.value.shape()[2], self.weight.value.shape()[3])
+    }
+
+    /// Stride (both axes).
+    pub fn stride(&self) -> usize {
+        self.stride
+    }
+
+    /// Zero padding (both axes).
+    pub fn padding(&self) -> usize {
+        self.padding
+    }
+
+    /// Output `(oh, ow)` for an input of `(h, w)`, or an error if the kernel does not fit.
+    pub fn output_size(&self, h: usize, w: usize) -> Result<(usize, usize)> {
+        let (kh, kw) = self.kernel();
+        let (hp, wp) = (h + 2 * self.padding, w + 2 * self.padding);
+        if hp < kh || wp < kw {
+            return Err(NnError::InvalidArgument(format!(
+                "Conv2d: input {h}x{w} with padding {} is smaller than the kernel {kh}x{kw}",
+                self.padding
+            )));
+        }
+        Ok(((hp - kh) / self.stride + 1, (wp - kw) / self.stride + 1))
+    }
+
+    fn geom(&self, shape: &[usize]) -> Result<ConvGeom> {
+        if shape.len() != 4 || shape[1] != self.in_channels() {
+            return Err(shape_err(
+                format!("Conv2d({}->{})", self.in_channels(), self.out_channels()),
+                &[
+                    shape.first().copied().unwrap_or(1),
+                    self.in_channels(),
+                    shape.get(2).copied().unwrap_or(0),
+                    shape.get(3).copied().unwrap_or(0),
+                ],
+                shape,
+            ));
+        }
+        let (kh, kw) = self.kernel();
+        let (oh, ow) = self.output_size(shape[2], shape[3])?;
+        Ok(ConvGeom {
+            c: shape[1],
+            h: shape[2],
+            w: shape[3],
+            kh,
+            kw,
+            s: self.stride,
+            p: self.padding,
+            oh,
+            ow,
+        })
+    }
+
+    /// `out = conv(x, w) + bias`; if `keep_cols`, the im2col matrices of every image are left in
+    /// `cols` (batch-major), otherwise `cols` is scratch for one image.
+    fn apply(
+        &self,
+        x: &[f32],
+        shape: &[usize],
+        w: &[f32],
+        bias: Option<&[f32]>,
+        cols: &mut Vec<f32>,
+        keep_cols: bool,
+        out: &mut [f32],
+    ) -> Result<()> {
+        let g = self.geom(shape)?;
+        let (b, oc, ckk, ohw) = (shape[0], self.out_channels(), g.ckk(), g.ohw());
+        let per = ckk * ohw;
+        let need = if keep_cols { b * per } else { per };
+        if cols.len() < need {
+            cols.resize(need, 0.0);
+        }
+        let in_per = g.c * g.h * g.w;
+        for n in 0..b {
+            let cbuf = if keep_cols {
+                &mut cols[n * per..(n + 1) * per]
+            } else {
+                &mut cols[..per]
+            };
+            im2col(&x[n * in_per..(n + 1) * in_per], g, cbuf);
+            let o = &mut out[n * oc * ohw..(n + 1) * oc * ohw];
+            match bias {
+                Some(bias) => {
+                    for (r, &bv) in o.chunks_exact_mut(ohw).zip(bias) {
+                        r.fill(bv);
+                    }
+                }
+                None => o.fill(0.0),
+            }
+            gemm(oc, ohw, ckk, w, false, cbuf, false, o, true, 1.0);
+        }
+        Ok(())
+    }
+
+    fn out_shape(&self, shape: &[usize]) -> Result<Vec<usize>> {
+        let g = self.geom(shape)?;
+        Ok(vec![shape[0], self.out_channels(), g.oh, g.ow])
+    }
+
+    /// Forward pass; caches the unfolded input for [`Conv2d::backward`].
+    pub fn forward(&mut self, x: &Tensor) -> Result<Tensor> {
+        let mut out = Tensor::zeros(&self.out_shape(x.shape())?);
+        let mut cols = std::mem::take(&mut self.cols);
+        let r = self.apply(
+            x.data(),
+            x.shape(),
+            self.weight.value.data(),
+            Some(self.bias.value.data()),
+            &mut cols,
+            true,
+            out.data_mut(),
+        );
+        self.cols = cols;
+        r?;
+        self.in_shape.clear();
+        self.in_shape.extend_from_slice(x.shape());
+        self.cached = true;
+        Ok(out)
+    }
+
+    /// Backward pass: accumulates weight and bias gradients and returns the input gradient.
+    pub fn backward(&mut self, grad_out: &Tensor) -> Result<Tensor> {
+        self.backward_opt(grad_out, true, true)
+            .map(Option::unwrap_or_default)
+    }
+
+    pub(crate) fn backward_opt(
+        &mut self,
+        gout: &Tensor,
+        need_input: bool,
+        need_params: bool,
+    ) -> Result<Option<Tensor>> {
+        if !self.cached {
+            return Err(NnError::NoForwardCache {
+                layer: "Conv2d".into(),
+            });
+        }
+        let g = self.geom(&self.in_shape)?;
+        let b = self.in_shape[0];
+        let (oc, ckk, ohw) = (self.out_channels(), g.ckk(), g.ohw());
+        if gout.shape() != [b, oc, g.oh, g.ow] {
+            return Err(shape_err(
+                "Conv2d backward",
+                &[b, oc, g.oh, g.ow],
+                gout.shape(),
+            ));
+        }
+        let per = ckk * ohw;
+        if need_params {
+            for n in 0..b {
+                let gn = &gout.data()[n * oc * ohw..(n + 1) * oc * ohw];
+                gemm(
+                    oc,
+                    ckk,
+                    ohw,
+                    gn,
+                    false,
+                    &self.cols[n * per..(n + 1) * per],
+                    true,
+                    self.weight.grad.data_mut(),
+                    true,
+                    1.0,
+                );
+                for (d, r) in self
+                    .bias
+                    .grad
+                    .data_mut()
+                    .iter_mut()
+                    .zip(gn.chunks_exact(ohw))
+                {
+                    *d += r.iter().sum::<f32>();
+                }
+            }
+        }
+        if !need_input {
+            return Ok(None);
+        }
+        let mut dx = Tensor::zeros(&self.in_shape);
+        let mut dcols = vec![0.0f32; per];
+        let in_per = g.c * g.h * g.w;
+        for n in 0..b {
+            let gn = &gout.data()[n * oc * ohw..(n + 1) * oc * ohw];
+            gemm(
+                ckk,
+                ohw,
+                oc,
+                self.weight.value.data(),
+                true,
+                gn,
+                false,
+                &mut dcols,
+                false,
+                1.0,
+            );
+            col2im(&dcols, g, &mut dx.data_mut()[n * in_per..(n + 1) * in_per]);
+        }
+        Ok(Some(dx))
+    }
+
+    /// Re-initializes weight and bias.
+    pub fn reinit(&mut self, init: Init, seed: u64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        init_params(init, &mut self.weight.value, &mut self.bias.value, &mut rng);
+    }
+
+    fn jvp(
+        &self,
+        x: &Tensor,
+        dx: &Tensor,
+        dp: Option<(&[f32], &[f32])>,
+    ) -> Result<(Tensor, Tensor)> {
+        let shape = self.out_shape(x.shape())?;
+        let mut cols = Vec::new();
+        let mut y = Tensor::zeros(&shape);
+        self.apply(
+            x.data(),
+            x.shape(),
+            self.weight.value.data(),
+            Some(self.bias.value.data()),
+            &mut cols,
+            false,
+            y.data_mut(),
+        )?;
+        let mut dy = Tensor::zeros(&shape);
+        self.apply(
+            dx.data(),
+            x.shape(),
+            self.weight.value.data(),
+            None,
+            &mut cols,
+            false,
+            dy.data_mut(),
+        )?;
+        if let Some((dw, db)) = dp {
+            let mut t = Tensor::zeros(&shape);
+            self.apply(
+                x.data(),
+                x.shape(),
+                dw,
+                Some(db),
+                &mut cols,
+                false,
+                t.data_mut(),
+            )?;
+            dy.add_assign(&t)?;
+        }
+        Ok((y, dy))
+    }
+}
+
+/// Element-wise activation functions.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum Activation {
+    /// `max(x, 0)`; the gradient at 0 is 0, as in PyTorch.
+    Relu,
+    /// `x` if `x > 0`, else `slope * x` (PyTorch's default slope is 0.01).
+    LeakyRelu(f32),
+    /// `tanh(x)`.
+    Tanh,
+    /// `1 / (1 + exp(-x))`.
+    Sigmoid,
+}
+
+impl Activation {
+    /// `f(x)`.
+    #[inline]
+    pub fn apply(self, x: f32) -> f32 {
+        match self {
+            Activation::Relu => x.max(0.0),
+            Activation::LeakyRelu(s) => {
+                if x > 0.0 {
+                    x
+                } else {
+                    s * x
+                }
+            }
+            Activation::Tanh => x.tanh(),
+            Activation::Sigmoid => 1.0 / (1.0 + (-x).exp()),
+        }
+    }
+
+    /// `f'(x)` given the input `x` and the output `y = f(x)`.
+    #[inline]
+    pub fn derivative(self, x: f32, y: f32) -> f32 {
+        match self {
+            Activation::Relu => {
+                if x > 0.0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            Activation::LeakyRelu(s) => {
+                if x > 0.0 {
+                    1.0
+                } else {
+                    s
+                }
+            }
+            Activation::Tanh => 1.0 - y * y,
+            Activation::Sigmoid => y * (1.0 - y),
+        }
+    }
+
+    fn apply_slice(self, xs: &mut [f32]) {
+        match self {
+            Activation::Relu => {
+                for x in xs {
+                    *x = x.max(0.0);
+                }
+            }
+            _ => {
+                for x in xs {
+                    *x = self.apply(*x);
+                }
+            }
+        }
+    }
+
+    /// The PyTorch module name, e.g. `ReLU`.
+    pub fn torch_name(self) -> &'static str {
+        match self {
+            Activation::Relu => "ReLU",
+            Activation::LeakyRelu(_) => "LeakyReLU",
+            Activation::Tanh => "Tanh",
+            Activation::Sigmoid => "Sigmoid",
+        }
+    }
+}
+
+/// An activation layer. It caches its input and output for `backward`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActivationLayer {
+    kind: Activation,
+    input: Tensor,
+    output: Tensor,
+    cached: bool,
+}
+
+impl ActivationLayer {
+    /// A layer applying `kind` element-wise.
+    pub fn new(kind: Activation) -> Self {
+        Self {
+            kind,
+            input: Tensor::default(),
+            output: Tensor::default(),
+            cached: false,
+        }
+    }
+
+    /// Which activation.
+    pub fn kind(&self) -> Activation {
+        self.kind
+    }
+
+    /// Forward pass (any shape).
+    pub fn forward(&mut self, x: &Tensor) -> Tensor {
+        let mut y = x.clone();
+        self.kind.apply_slice(y.data_mut());
+        if matches!(self.kind, Activation::LeakyRelu(_)) {
+            self.input.assign(x);
+        }
+        self.output.assign(&y);
+        self.cached = true;
+        y
+    }
+
+    /// Backward pass: `dx = f'(x) ⊙ g`.
+    pub fn backward(&mut self, g: &Tensor) -> Result<Tensor> {
+        if !self.cached {
+            return Err(NnError::NoForwardCache {
+                layer: self.kind.torch_name().into(),
+            });
+        }
+        if g.shape() != self.output.shape() {
+            return Err(shape_err(
+                format!("{} backward", self.kind.torch_name()),
+                self.output.shape(),
+                g.shape(),
+            ));
+        }
+        let mut dx = g.clone();
+        let y = self.output.data();
+        match self.kind {
+            // ReLU: x > 0 exactly when y > 0; Tanh and Sigmoid need only y.
+            Activation::Relu => {
+                for (d, &yv) in dx.data_mut().iter_mut().zip(y) {
+                    if yv <= 0.0 {
+                        *d = 0.0;
+                    }
+                }
+            }
+            Activation::LeakyRelu(_) => {
+                for ((d, &xv), &yv) in dx.data_mut().iter_mut().zip(self.input.data()).zip(y) {
+                    *d *= self.kind.derivative(xv, yv);
+                }
+            }
+            Activation::Tanh | Activation::Sigmoid => {
+                for (d, &yv) in dx.data_mut().iter_mut().zip(y) {
+                    *d *= self.kind.derivative(0.0, yv);
+                }
+            }
+        }
+        Ok(dx)
+    }
+}
+
+/// Flattens `[batch, d1, d2, ...]` into `[batch, d1 * d2 * ...]` (as `torch.nn.Flatten()`).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Flatten {
+    in_shape: Vec<usize>,
+    cached: bool,
+}
+
+impl Flatten {
+    /// A flatten layer.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Forward pass.
+    pub fn forward(&mut self, x: &Tensor) -> Tensor {
+        self.in_shape.clear();
+        self.in_shape.extend_from_slice(x.shape());
+        self.cached = true;
+        Tensor::from_slice(&[x.rows(), x.cols()], x.data()).unwrap_or_default()
+    }
+
+    /// Backward pass: reshapes the gradient back.
+    pub fn backward(&mut self, g: &Tensor) -> Result<Tensor> {
+        if !self.cached {
+            return Err(NnError::NoForwardCache {
+                layer: "Flatten".into(),
+            });
+        }
+        Tensor::from_slice(&self.in_shape, g.data())
+            .map_err(|_| shape_err("Flatten backward", &self.in_shape, g.shape()))
+    }
+}
+
+/// One layer of a [`crate::Sequential`].
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum Layer {
+    /// Fully connected.
+    Linear(Linear),
+    /// 2-d convolution.
+    Conv2d(Conv2d),
+    /// Element-wise activation.
+    Activation(ActivationLayer),
+    /// Flatten all but the batch axis.
+    Flatten(Flatten),
+}
+
+impl From<Linear> for Layer {
+    fn from(l: Linear) -> Self {
+        Layer::Linear(l)
+    }
+}
+impl From<Conv2d> for Layer {
+    fn from(l: Conv2d) -> Self {
+        Layer::Conv2d(l)
+    }
+}
+impl From<Activation> for Layer {
+    fn from(a: Activation) -> Self {
+        Layer::Activation(ActivationLayer::new(a))
+    }
+}
+impl From<Flatten> for Layer {
+    fn from(f: Flatten) -> Self {
+        Layer::Flatten(f)
+    }
+}
+
+impl Layer {
+    /// A ReLU layer.
+    pub fn relu() -> Self {
+        Activation::Relu.into()
+    }
+    /// A LeakyReLU layer with the given negative slope.
+    pub fn leaky_relu(slope: f32) -> Self {
+        Activation::LeakyRelu(slope).into()
+    }
+    /// A Tanh layer.
+    pub fn tanh() -> Self {
+        Activation::Tanh.into()
+    }
+    /// A Sigmoid layer.
+    pub fn sigmoid() -> Self {
+        Activation::Sigmoid.into()
+    }
+    /// A Flatten layer.
+    pub fn flatten() -> Self {
+        Flatten::new().into()
+    }
+
+    /// Forward pass, caching what backward needs.
+    pub fn forward(&mut self, x: &Tensor) -> Result<Tensor> {
+        match self {
+            Layer::Linear(l) => l.forward(x),
+            Layer::Conv2d(l) => l.forward(x),
+            Layer::Activation(l) => Ok(l.forward(x)),
+            Layer::Flatten(l) => Ok(l.forward(x)),
+        }
+    }
+
+    /// Backward pass: accumulates parameter gradients, returns the input gradient.
+    pub fn backward(&mut self, g: &Tensor) -> Result<Tensor> {
+        self.backward_opt(g, true, true)
+            .map(Option::unwrap_or_default)
+    }
+
+    pub(crate) fn backward_opt(
+        &mut self,
+        g: &Tensor,
+        need_input: bool,
+        need_params: bool,
+    ) -> Result<Option<Tensor>> {
+        match self {
+            Layer::Linear(l) => l.backward_opt(g, need_input, need_params),
+            Layer::Conv2d(l) => l.backward_opt(g, need_input, need_params),
+            Layer::Activation(l) => {
+                if need_input {
+                    l.backward(g).map(Some)
+                } else {
+                    Ok(None)
+                }
+            }
+            Layer::Flatten(l) => {
+                if need_input {
+                    l.backward(g).map(Some)
+                } else {
+                    Ok(None)
+                }
+            }
+        }
+    }
+
+    /// Re-initializes the parameters (no-op for parameter-free layers).
+    pub fn reinit(&mut self, init: Init, seed: u64) {
+        match self {
+            Layer::Linear(l) => l.reinit(init, seed),
+            Layer::Conv2d(l) => l.reinit(init, seed),
+            Layer::Activation(_) | Layer::Flatten(_) => {}
+        }
+    }
+
+    /// The PyTorch module this layer corresponds to, e.g. `Linear(36, 400)`.
+    pub fn torch_repr(&self) -> String {
+        match self {
+            Layer::Linear(l) => format!("Linear({}, {})", l.in_features(), l.out_features()),
+            Layer::Conv2d(c) => {
+                let (kh, kw) = c.kernel();
+                format!(
+                    "Conv2d({}, {}, kernel_size=({kh}, {kw}), stride={}, padding={})",
+                    c.in_channels(),
+                    c.out_channels(),
+                    c.stride,
+                    c.padding
+                )
+            }
+            Layer::Activation(a) => match a.kind {
+                Activation::LeakyRelu(s) => format!("LeakyReLU({s})"),
+                k => format!("{}()", k.torch_name()),
+            },
+            Layer::Flatten(_) => "Flatten()".into(),
+        }
+    }
+
+    /// Output shape for an input shape (batch included), without computing anything.
+    pub fn output_shape(&self, in_shape: &[usize]) -> Result<Vec<usize>> {
+        let mut out = Vec::new();
+        self.shape_into(in_shape, &mut out)?;
+        Ok(out)
+    }
+
+    /// Like [`Layer::output_shape`], writing into a reused vector.
+    pub(crate) fn shape_into(&self, in_shape: &[usize], out: &mut Vec<usize>) -> Result<()> {
+        out.clear();
+        match self {
+            Layer::Linear(l) => {
+                if in_shape.len() != 2 || in_shape[1] != l.in_features() {
+                    return Err(shape_err(
+                        format!("Linear({}->{})", l.in_features(), l.out_features()),
+                        &[in_shape.first().copied().unwrap_or(1), l.in_features()],
+                        in_shape,
+                    ));
+                }
+                out.extend_from_slice(&[in_shape[0], l.out_features()]);
+            }
+            Layer::Conv2d(c) => {
+                let g = c.geom(in_shape)?;
+                out.extend_from_slice(&[in_shape[0], c.out_channels(), g.oh, g.ow]);
+            }
+            Layer::Activation(_) => out.extend_from_slice(in_shape),
+            Layer::Flatten(_) => out.extend_from_slice(&[
+                in_shape.first().copied().unwrap_or(1),
+                in_shape.iter().skip(1).product(),
+            ]),
+        }
+        Ok(())
+    }
+
+    /// Inference: `y = layer(x)` without caching, writing into reusable buffers.
+    pub(crate) fn infer(
+        &self,
+        x: &[f32],
+        shape: &[usize],
+        y: &mut Vec<f32>,
+        y_shape: &mut Vec<usize>,
+        cols: &mut Vec<f32>,
+    ) -> Result<()> {
+        self.shape_into(shape, y_shape)?;
+        let n: usize = y_shape.iter().product();
+        y.resize(n, 0.0);
+        match self {
+            Layer::Linear(l) => {
+                linear_apply(
+                    x,
+                    shape[0],
+                    l.weight.value.data(),
+                    Some(l.bias.value.data()),
+                    l.in_features(),
+                    l.out_features(),
+                    y,
+                );
+                Ok(())
+            }
+            Layer::Conv2d(c) => c.apply(
+                x,
+                shape,
+                c.weight.value.data(),
+                Some(c.bias.value.data()),
+                cols,
+                false,
+                y,
+            ),
+            Layer::Activation(_) | Layer::Flatten(_) => {
+                y.copy_from_slice(x);
+                if let Layer::Activation(a) = self {
+                    a.kind.apply_slice(y);
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// In-place inference for element-wise layers; returns false if the layer is not in-place.
+    pub(crate) fn infer_inplace(&self, buf: &mut [f32]) -> bool {
+        match self {
+            Layer::Activation(a) => {
+                a.kind.apply_slice(buf);
+                true
+            }
+            Layer::Flatten(_) => true,
+            _ => false,
+        }
+    }
+
+    /// Forward-mode derivative: `(y, dy)` for input `x` with tangent `dx` and optional
+    /// parameter tangents `(dW, db)`.
+    pub(crate) fn jvp(
+        &self,
+        x: &Tensor,
+        dx: &Tensor,
+        dp: Option<(&[f32], &[f32])>,
+    ) -> Result<(Tensor, Tensor)> {
+        match self {
+            Layer::Linear(l) => l.jvp(x, dx, dp),
+            Layer::Conv2d(c) => c.jvp(x, dx, dp),
+            Layer::Activation(a) => {
+                let y = x.map(|v| a.kind.apply(v));
+                let mut dy = dx.clone();
+                for ((d, &xv), &yv) in dy.data_mut().iter_mut().zip(x.data()).zip(y.data()) {
+                    *d *= a.kind.derivative(xv, yv);
+                }
+                Ok((y, dy))
+            }
+            Layer::Flatten(_) => {
+                let s = [x.rows(), x.cols()];
+                Ok((x.clone().reshape(&s)?, dx.clone().reshape(&s)?))
+            }
+        }
+    }
+}
+
+impl Parameters for Layer {
+    fn params(&self) -> Vec<&Param> {
+        match self {
+            Layer::Linear(l) => vec![&l.weight, &l.bias],
+            Layer::Conv2d(c) => vec![&c.weight, &c.bias],
+            Layer::Activation(_) | Layer::Flatten(_) => Vec::new(),
+        }
+    }
+
+    fn params_mut(&mut self) -> Vec<&mut Param> {
+        match self {
+            Layer::Linear(l) => vec![&mut l.weight, &mut l.bias],
+            Layer::Conv2d(c) => vec![&mut c.weight, &mut c.bias],
+            Layer::Activation(_) | Layer::Flatten(_) => Vec::new(),
+        }
+    }
+
+    fn param_names(&self) -> Vec<String> {
+        match self {
+            Layer::Linear(_) | Layer::Conv2d(_) => vec!["weight".into(), "bias".into()],
+            Layer::Activation(_) | Layer::Flatten(_) => Vec::new(),
+        }
+    }
+}
