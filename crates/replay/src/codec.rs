@@ -7,7 +7,7 @@
 
 use crate::error::ReplayError;
 use crate::nstep::NStep;
-use crate::storage::{ReplayConfig, Storage};
+use crate::storage::{Meta, ReplayConfig, Storage};
 
 const MAGIC: &[u8; 4] = b"KRPL";
 const VERSION: u32 = 1;
@@ -219,13 +219,15 @@ pub(crate) fn write_storage(w: &mut Writer, s: &Storage) {
     w.f32s(&s.obs[..n * od]);
     w.f32s(&s.next_obs[..n * od]);
     w.f32s(&s.actions[..n * ad]);
-    w.f32s(&s.rewards[..n]);
-    for i in 0..n {
-        w.bool(s.terminated[i]);
-        w.bool(s.truncated[i]);
-        w.u64(s.episode[i]);
-        w.u32(s.step[i]);
-        w.u64(s.stamp[i]);
+    for m in &s.meta[..n] {
+        w.f32(m.reward);
+    }
+    for m in &s.meta[..n] {
+        w.bool(m.terminated);
+        w.bool(m.truncated);
+        w.u64(m.episode);
+        w.u32(m.step);
+        w.u64(m.stamp);
     }
 }
 
@@ -252,26 +254,23 @@ pub(crate) fn read_storage(r: &mut Reader<'_>) -> Result<Storage, ReplayError> {
     s.obs.resize(len * od, 0.0);
     s.next_obs.resize(len * od, 0.0);
     s.actions.resize(len * ad, 0.0);
-    s.rewards.resize(len, 0.0);
-    s.terminated.resize(len, false);
-    s.truncated.resize(len, false);
-    s.episode.resize(len, 0);
-    s.step.resize(len, 0);
-    s.stamp.resize(len, 0);
+    s.meta.resize(len, Meta::default());
     r.f32s_into(&mut s.obs, "obs")?;
     r.f32s_into(&mut s.next_obs, "next_obs")?;
     r.f32s_into(&mut s.actions, "actions")?;
-    r.f32s_into(&mut s.rewards, "rewards")?;
-    for i in 0..len {
-        s.terminated[i] = r.bool()?;
-        s.truncated[i] = r.bool()?;
-        s.episode[i] = r.u64()?;
-        s.step[i] = r.u32()?;
-        s.stamp[i] = r.u64()?;
-        if s.stamp[i] >= next_stamp {
+    let mut rewards = vec![0.0f32; len];
+    r.f32s_into(&mut rewards, "rewards")?;
+    for (i, m) in s.meta.iter_mut().enumerate() {
+        m.reward = rewards[i];
+        m.terminated = r.bool()?;
+        m.truncated = r.bool()?;
+        m.episode = r.u64()?;
+        m.step = r.u32()?;
+        m.stamp = r.u64()?;
+        if m.stamp >= next_stamp {
             return Err(corrupt(format!(
                 "slot {i}: stamp {} from the future",
-                s.stamp[i]
+                m.stamp
             )));
         }
     }

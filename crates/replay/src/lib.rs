@@ -1,4 +1,103 @@
 //! # kestrel-replay
+//!
+//! Replay buffers for off-policy reinforcement learning, standing alone (no other
+//! Kestrel crate needed):
+//!
+//! | buffer | for | sampling |
+//! |---|---|---|
+//! | [`Uniform`] | DDPG, TD3, SAC | uniform, with or without replacement |
+//! | [`Prioritized`] | DQN / Double DQN with PER | proportional, stratified, IS weights |
+//! | [`DualGoal`] with [`DualGoalConfig::itd3`] | I-TD3 | M_success by PER + M_failure uniform |
+//! | [`DualGoal`] with [`DualGoalConfig::gdrb`] | ETGL-DDPG | D+ / D− mixed by a ratio |
+//!
+//! Every buffer stores transitions in struct-of-arrays `f32` columns ([`Storage`]): a
+//! fixed-capacity ring whose oldest row is overwritten when full. Sampling fills a
+//! [`Batch`] that the caller allocates once, so a training step allocates nothing. Every
+//! buffer applies an [`NStep`] rule at sample time (one-step by default) and can be
+//! dumped to bytes and restored exactly (`to_bytes` / `from_bytes`). All randomness
+//! comes from the caller's RNG (any `rand::Rng`; Kestrel uses `ChaCha8Rng` seeded from a
+//! `u64`), so a run is reproducible and a checkpoint of the buffer plus the RNG resumes
+//! bit-exactly.
+//!
+//! ```
+//! use kestrel_replay::{Batch, NStep, PerConfig, Prioritized, ReplayConfig, Transition};
+//! use rand::SeedableRng;
+//!
+//! // DQN with PER and 3-step returns (PAPERS.md §4: α 0.6, β 0.4).
+//! let cfg = ReplayConfig::new(10_000, 4, 1); // a discrete action is one f32
+//! let mut buf = Prioritized::new(cfg, PerConfig::default())?
+//!     .with_n_step(NStep::new(3, 0.9)?);
+//! for t in 0..100 {
+//!     let s = [t as f32; 4];
+//!     let s2 = [t as f32 + 1.0; 4];
+//!     buf.push(&Transition {
+//!         obs: &s, action: &[(t % 6) as f32], reward: -1.0, next_obs: &s2,
+//!         terminated: t % 25 == 24, truncated: false,
+//!     })?;
+//! }
+//! let mut batch = Batch::for_config(&cfg, 32);
+//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+//! buf.sample_into(&mut batch, &mut rng)?;
+//! // y = rewards[i] + discounts[i] * max_a Q'(next_obs row i, a); loss weighted by weights[i].
+//! for i in 0..batch.len() {
+//!     let n = batch.n_steps()[i] as i32;
+//!     let bootstrap = if batch.terminated()[i] == 1.0 { 0.0 } else { 0.9f32.powi(n) };
+//!     assert!((batch.discounts()[i] - bootstrap).abs() < 1e-6);
+//! }
+//! let td_errors = vec![0.3f32; 32];
+//! buf.update_priorities(&batch, &td_errors)?;
+//!
+//! // Checkpoint and resume.
+//! let restored = Prioritized::from_bytes(&buf.to_bytes())?;
+//! assert_eq!(restored, buf);
+//! # Ok::<(), kestrel_replay::ReplayError>(())
+//! ```
+//!
+//! ## Equations
+//!
+//! Prioritized replay (Schaul et al. 2016, eqs. 1–2; PAPERS.md §4):
+//!
+//! * p_i = (|δ_i| + ε)^α, P(i) = p_i / Σ_k p_k;
+//! * stratified sampling: [0, Σp) is cut into m equal segments with one uniform draw each;
+//! * w_i = (N·P(i))^−β / max_j w_j, with β annealed linearly from β0 to 1;
+//! * a new transition gets the running max priority (1 at the start).
+//!
+//! I-TD3 (PAPERS.md §1): n_failure = round(β·m), n_success = m − n_failure.
+//!
+//! n-step / longest n-step (ETGL, PAPERS.md §2, eq. 24), with
+//! n = min(n_max, steps to the end of the stored episode):
+//! y_t = Σ_{k=0}^{n−1} γ^k r_{t+k} + γ^n (1 − d) Q'(s_{t+n}). See [`nstep`].
+//!
+//! ## Bugs that cannot happen here
+//!
+//! Each has a regression test (named in parentheses).
+//!
+//! 1. **Index ≥ size or an empty slot from float round-off.** The tree search only
+//!    descends into children with positive mass, and a query past the end (round-off, or
+//!    u = total) takes the last positive child; leaves past the buffer's length have zero
+//!    mass, so they are unreachable (`round_off_never_leaves_the_positive_leaves`,
+//!    `never_returns_empty_slots`).
+//! 2. **A zero-priority item sampled.** Zero-mass children are skipped at every level
+//!    (`zero_leaves_are_never_found`, `zero_priority_never_sampled`).
+//! 3. **The last leaf never sampled.** Capacities need not be powers of two; the padded
+//!    tail of the tree is zero and the last real leaf owns the top of the range
+//!    (`last_leaf_is_sampled`).
+//! 4. **Capacity 1** works for trees and every buffer (`capacity_one`).
+//! 5. **NaN, infinite or negative priorities** are errors, checked for the whole batch
+//!    before any is applied (`bad_priorities_are_errors`, `bad_values_are_errors`).
+//! 6. **Stale priority updates.** Every sampled row carries the generation stamp of its
+//!    slot; an update whose slot has been overwritten since is ignored
+//!    (`stale_updates_are_ignored`).
+//! 7. **Drift of the total.** Inner nodes are recomputed from their children in `f64` on
+//!    every update (never incremented by deltas), so the tree is a pure function of its
+//!    leaves and no error accumulates (`totals_match_brute_force`).
+//! 8. **n-step targets crossing an episode or the write head.** A step's successor is
+//!    used only if its stamp is the next one and its episode id is the same; terminals
+//!    zero the bootstrap and truncations keep it (`n_step_matches_brute_force`).
+//! 9. **NaN entering the buffer.** Non-finite observations, actions or rewards are
+//!    rejected at push (`push_rejects_bad_input`).
+//! 10. **Corrupt checkpoints.** Dumps carry a checksum, and every length and invariant is
+//!     checked on load (`roundtrip_and_corruption`).
 #![warn(missing_docs)]
 
 mod codec;

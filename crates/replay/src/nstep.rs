@@ -92,9 +92,10 @@ impl NStep {
         let mut gk = 1.0f64;
         let mut k = 1u32;
         loop {
-            acc += gk * f64::from(s.rewards[j]);
+            let m = &s.meta[j];
+            acc += gk * f64::from(m.reward);
             gk *= g;
-            if s.terminated[j] {
+            if m.terminated {
                 return NStepTarget {
                     reward: acc as f32,
                     n: k,
@@ -103,7 +104,7 @@ impl NStep {
                     last: j,
                 };
             }
-            let next = if s.truncated[j] || k as usize >= self.n_max {
+            let next = if m.truncated || k as usize >= self.n_max {
                 None
             } else {
                 s.successor(j)

@@ -87,6 +87,10 @@ pub(crate) struct PerIndex {
     pub(crate) cfg: PerConfig,
     pub(crate) max_priority: f64,
     pub(crate) steps: u64,
+    /// Scratch for batched updates (always left empty).
+    upd_slots: Vec<usize>,
+    upd_sum: Vec<f64>,
+    upd_min: Vec<f64>,
 }
 
 impl PerIndex {
@@ -98,6 +102,9 @@ impl PerIndex {
             cfg,
             max_priority: 1.0,
             steps: 0,
+            upd_slots: Vec::new(),
+            upd_sum: Vec::new(),
+            upd_min: Vec::new(),
         })
     }
 
@@ -142,14 +149,17 @@ impl PerIndex {
         self.steps += 1;
         let seg = total / m as f64;
         let p_min = self.min.min();
-        for k in 0..m {
-            let u = (k as f64 + rng.random::<f64>()) * seg;
-            // `find` returns a positive-priority leaf < capacity; leaves >= len are zero.
-            let slot = self
-                .sum
-                .find(u)
-                .ok_or(ReplayError::ZeroTotalPriority { len: n })?;
-            let row = start + k;
+        for (k, u) in batch.scratch[start..end].iter_mut().enumerate() {
+            *u = (k as f64 + rng.random::<f64>()) * seg;
+        }
+        // Each search returns a positive-priority leaf < capacity; leaves >= len are zero.
+        self.sum.find_many(
+            &mut batch.scratch[start..end],
+            &mut batch.indices[start..end],
+        )?;
+        s.prefetch(&batch.indices[start..end]);
+        for row in start..end {
+            let slot = batch.indices[row];
             s.gather_row(slot, row, batch, nstep, part);
             let p = self.sum.get(slot).unwrap_or(p_min);
             // w_i / max_j w_j = (N P(i))^-β / (N P_min)^-β = (p_min / p_i)^β.
@@ -472,16 +482,34 @@ pub(crate) fn update_from_batch(
     for (i, &td) in td_errors.iter().enumerate() {
         index.td_priority(i, td)?;
     }
-    let mut applied = 0;
+    let mut slots = std::mem::take(&mut index.upd_slots);
+    let mut sums = std::mem::take(&mut index.upd_sum);
+    let mut mins = std::mem::take(&mut index.upd_min);
     for (i, &td) in td_errors.iter().enumerate() {
         if batch.parts[i] != part && batch.parts[i] != Part::Main {
             continue;
         }
-        let p = index.td_priority(i, td)?;
-        if index.update(s, batch.indices[i], batch.stamps[i], p)? {
-            applied += 1;
+        let slot = batch.indices[i];
+        if s.stamp(slot) != Some(batch.stamps[i]) {
+            continue;
         }
+        let p = index.td_priority(i, td)?;
+        if p > index.max_priority {
+            index.max_priority = p;
+        }
+        slots.push(slot);
+        sums.push(p);
+        mins.push(if p > 0.0 { p } else { f64::INFINITY });
     }
+    let applied = slots.len();
+    index.sum.set_many_unchecked(&slots, &sums);
+    index.min.set_many_unchecked(&slots, &mins);
+    slots.clear();
+    sums.clear();
+    mins.clear();
+    index.upd_slots = slots;
+    index.upd_sum = sums;
+    index.upd_min = mins;
     Ok(applied)
 }
 

@@ -113,6 +113,19 @@ fn check_slice(field: &'static str, s: &[f32], dim: usize) -> Result<(), ReplayE
     Ok(())
 }
 
+/// A cache prefetch hint for the line holding `p`.
+#[inline]
+pub(crate) fn prefetch_line(p: *const u8) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: `prefetcht0` is only a hint: it never faults and has no effect on program
+    // semantics, whatever the address. SSE is part of the x86_64 baseline.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p.cast());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}
+
 fn reserve<T>(n: usize) -> Result<Vec<T>, ReplayError> {
     let mut v = Vec::new();
     v.try_reserve_exact(n)
@@ -133,6 +146,20 @@ pub struct Stored<'a> {
     pub stamp: u64,
 }
 
+/// Bookkeeping of one slot: reward, flags, episode id, step and generation stamp in one
+/// 32-byte record (two per cache line), so a gathered row touches four arrays
+/// (obs, action, next_obs, meta) rather than nine.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[repr(C, align(32))]
+pub(crate) struct Meta {
+    pub(crate) stamp: u64,
+    pub(crate) episode: u64,
+    pub(crate) reward: f32,
+    pub(crate) step: u32,
+    pub(crate) terminated: bool,
+    pub(crate) truncated: bool,
+}
+
 /// Fixed-capacity ring of transitions in struct-of-arrays `f32` columns.
 ///
 /// Every slot also keeps an episode id, the step in the episode and a generation stamp
@@ -144,13 +171,8 @@ pub struct Storage {
     cfg: ReplayConfig,
     pub(crate) obs: Vec<f32>,
     pub(crate) actions: Vec<f32>,
-    pub(crate) rewards: Vec<f32>,
     pub(crate) next_obs: Vec<f32>,
-    pub(crate) terminated: Vec<bool>,
-    pub(crate) truncated: Vec<bool>,
-    pub(crate) episode: Vec<u64>,
-    pub(crate) step: Vec<u32>,
-    pub(crate) stamp: Vec<u64>,
+    pub(crate) meta: Vec<Meta>,
     pub(crate) len: usize,
     pub(crate) head: usize,
     pub(crate) next_stamp: u64,
@@ -169,13 +191,8 @@ impl Storage {
             cfg,
             obs: reserve(c * cfg.obs_dim)?,
             actions: reserve(c * cfg.act_dim)?,
-            rewards: reserve(c)?,
             next_obs: reserve(c * cfg.obs_dim)?,
-            terminated: reserve(c)?,
-            truncated: reserve(c)?,
-            episode: reserve(c)?,
-            step: reserve(c)?,
-            stamp: reserve(c)?,
+            meta: reserve(c)?,
             len: 0,
             head: 0,
             next_stamp: 0,
@@ -244,27 +261,25 @@ impl Storage {
     pub(crate) fn write(&mut self, t: &Transition<'_>, episode: u64, step: u32) -> usize {
         let s = self.head;
         let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
-        if s == self.rewards.len() {
+        let meta = Meta {
+            stamp: self.next_stamp,
+            episode,
+            reward: t.reward,
+            step,
+            terminated: t.terminated,
+            truncated: t.truncated,
+        };
+        if s == self.meta.len() {
             // Still filling: the columns grow inside their reserved capacity.
             self.obs.extend_from_slice(t.obs);
             self.actions.extend_from_slice(t.action);
             self.next_obs.extend_from_slice(t.next_obs);
-            self.rewards.push(t.reward);
-            self.terminated.push(t.terminated);
-            self.truncated.push(t.truncated);
-            self.episode.push(episode);
-            self.step.push(step);
-            self.stamp.push(self.next_stamp);
+            self.meta.push(meta);
         } else {
             self.obs[s * od..(s + 1) * od].copy_from_slice(t.obs);
             self.actions[s * ad..(s + 1) * ad].copy_from_slice(t.action);
             self.next_obs[s * od..(s + 1) * od].copy_from_slice(t.next_obs);
-            self.rewards[s] = t.reward;
-            self.terminated[s] = t.terminated;
-            self.truncated[s] = t.truncated;
-            self.episode[s] = episode;
-            self.step[s] = step;
-            self.stamp[s] = self.next_stamp;
+            self.meta[s] = meta;
         }
         self.next_stamp += 1;
         self.head = if s + 1 == self.cfg.capacity { 0 } else { s + 1 };
@@ -280,24 +295,25 @@ impl Storage {
             return None;
         }
         let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
+        let m = &self.meta[slot];
         Some(Stored {
             transition: Transition {
                 obs: &self.obs[slot * od..(slot + 1) * od],
                 action: &self.actions[slot * ad..(slot + 1) * ad],
-                reward: self.rewards[slot],
+                reward: m.reward,
                 next_obs: &self.next_obs[slot * od..(slot + 1) * od],
-                terminated: self.terminated[slot],
-                truncated: self.truncated[slot],
+                terminated: m.terminated,
+                truncated: m.truncated,
             },
-            episode: self.episode[slot],
-            step: self.step[slot],
-            stamp: self.stamp[slot],
+            episode: m.episode,
+            step: m.step,
+            stamp: m.stamp,
         })
     }
 
     /// The generation stamp of `slot`, or `None` if the slot is empty.
     pub fn stamp(&self, slot: usize) -> Option<u64> {
-        (slot < self.len).then(|| self.stamp[slot])
+        (slot < self.len).then(|| self.meta[slot].stamp)
     }
 
     /// The slot holding the step after `slot` in the same episode, if it is stored and
@@ -309,10 +325,11 @@ impl Storage {
         } else {
             slot + 1
         };
-        (n < self.len
-            && self.stamp[n] == self.stamp[slot].wrapping_add(1)
-            && self.episode[n] == self.episode[slot])
-            .then_some(n)
+        if n >= self.len {
+            return None;
+        }
+        let (a, b) = (&self.meta[slot], &self.meta[n]);
+        (b.stamp == a.stamp.wrapping_add(1) && b.episode == a.episode).then_some(n)
     }
 
     /// Copies `slot` into batch row `row` with the n-step target of `nstep`.
@@ -337,8 +354,31 @@ impl Storage {
         batch.discounts[row] = tg.discount;
         batch.n_steps[row] = tg.n;
         batch.indices[row] = slot;
-        batch.stamps[row] = self.stamp[slot];
+        batch.stamps[row] = self.meta[slot].stamp;
         batch.parts[row] = part;
+    }
+
+    /// Hints the CPU to fetch the rows of `slots`, so that the cache misses of a whole
+    /// batch overlap instead of being paid one after another.
+    #[inline]
+    pub(crate) fn prefetch(&self, slots: &[usize]) {
+        let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
+        for &s in slots {
+            if s >= self.len {
+                continue;
+            }
+            for col in [
+                &self.obs[s * od..(s + 1) * od],
+                &self.next_obs[s * od..(s + 1) * od],
+            ] {
+                for line in col.chunks(16) {
+                    prefetch_line(line.as_ptr().cast());
+                }
+                prefetch_line(col[od - 1..].as_ptr().cast());
+            }
+            prefetch_line(self.actions[s * ad..].as_ptr().cast());
+            prefetch_line(std::ptr::from_ref(&self.meta[s]).cast());
+        }
     }
 
     pub(crate) fn check_batch(&self, batch: &Batch) -> Result<(), ReplayError> {
@@ -388,6 +428,8 @@ pub struct Batch {
     pub(crate) indices: Vec<usize>,
     pub(crate) stamps: Vec<u64>,
     pub(crate) parts: Vec<Part>,
+    /// Per-row scratch for batched tree searches.
+    pub(crate) scratch: Vec<f64>,
 }
 
 impl Batch {
@@ -408,6 +450,7 @@ impl Batch {
             indices: vec![0; size],
             stamps: vec![0; size],
             parts: vec![Part::Main; size],
+            scratch: vec![0.0; size],
         }
     }
 

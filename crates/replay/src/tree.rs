@@ -55,6 +55,8 @@ struct KTree<O: Op> {
     /// value of group `g` of level `l`. The last level has a single group.
     levels: Vec<Vec<Group>>,
     top: f64,
+    /// Scratch for `set_many` (always left empty).
+    scratch: Vec<usize>,
     _op: std::marker::PhantomData<O>,
 }
 
@@ -86,6 +88,7 @@ impl<O: Op> KTree<O> {
             size,
             levels,
             top: O::IDENTITY,
+            scratch: Vec::new(),
             _op: std::marker::PhantomData,
         })
     }
@@ -105,6 +108,31 @@ impl<O: Op> KTree<O> {
             self.levels[l][g / K].0[g % K] = c;
             g /= K;
         }
+        self.top = O::combine(&self.levels[self.levels.len() - 1][0].0);
+    }
+
+    /// Sets leaves `slots[j] = vals[j]` (later entries win), then recomputes the
+    /// ancestors level by level: the misses of all updates of a level overlap.
+    fn set_many(&mut self, slots: &[usize], vals: &[f64]) {
+        for (&i, &v) in slots.iter().zip(vals) {
+            self.levels[0][i / K].0[i % K] = v;
+        }
+        let mut gs = std::mem::take(&mut self.scratch);
+        gs.clear();
+        gs.extend(slots.iter().map(|&i| i / K));
+        for l in 1..self.levels.len() {
+            let (lower, upper) = self.levels.split_at_mut(l);
+            let (lower, upper) = (&lower[l - 1], &mut upper[0]);
+            for &g in &gs {
+                crate::storage::prefetch_line(std::ptr::from_ref(&upper[g / K]).cast());
+            }
+            for g in &mut gs {
+                upper[*g / K].0[*g % K] = O::combine(&lower[*g].0);
+                *g /= K;
+            }
+        }
+        gs.clear();
+        self.scratch = gs;
         self.top = O::combine(&self.levels[self.levels.len() - 1][0].0);
     }
 
@@ -198,6 +226,74 @@ impl SumTree {
     #[inline]
     pub(crate) fn set_unchecked(&mut self, i: usize, v: f64) {
         self.t.set_unchecked(i, v);
+    }
+
+    /// Sets many leaves at once (later entries win for repeated indices). Faster than
+    /// repeated [`set`](Self::set) for a batch, because the updates of each level are
+    /// done together. Nothing is changed if any value or index is invalid.
+    pub fn set_many(&mut self, indices: &[usize], values: &[f64]) -> Result<(), ReplayError> {
+        check_many(self.t.size, indices, values)?;
+        for (&i, &v) in indices.iter().zip(values) {
+            check_priority(i, v)?;
+        }
+        self.t.set_many(indices, values);
+        Ok(())
+    }
+
+    #[inline]
+    pub(crate) fn set_many_unchecked(&mut self, indices: &[usize], values: &[f64]) {
+        self.t.set_many(indices, values);
+    }
+
+    /// [`find`](Self::find) for a batch of queries: `out[j] = find(us[j])`. The
+    /// searches advance level by level, so their cache misses overlap. `us` is used as
+    /// scratch (overwritten). Errors if the lengths differ or the total is zero.
+    pub fn find_many(&self, us: &mut [f64], out: &mut [usize]) -> Result<(), ReplayError> {
+        if us.len() != out.len() {
+            return Err(ReplayError::Length {
+                field: "out",
+                expected: us.len(),
+                got: out.len(),
+            });
+        }
+        if self.t.top <= 0.0 {
+            return Err(ReplayError::ZeroTotalPriority { len: self.t.size });
+        }
+        for (u, o) in us.iter_mut().zip(out.iter_mut()) {
+            *o = 0;
+            if u.is_nan() || *u < 0.0 {
+                *u = 0.0;
+            }
+        }
+        for l in (0..self.t.levels.len()).rev() {
+            let level = &self.t.levels[l];
+            for (u, g) in us.iter_mut().zip(out.iter_mut()) {
+                let grp = &level[*g].0;
+                let mut chosen = usize::MAX;
+                let mut last_pos = usize::MAX;
+                for (c, &s) in grp.iter().enumerate() {
+                    if s > 0.0 {
+                        if *u < s {
+                            chosen = c;
+                            break;
+                        }
+                        last_pos = c;
+                        *u -= s;
+                    }
+                }
+                if chosen == usize::MAX {
+                    chosen = last_pos;
+                    *u = f64::MAX;
+                }
+                *g = *g * K + chosen;
+                if l > 0 {
+                    crate::storage::prefetch_line(
+                        std::ptr::from_ref(&self.t.levels[l - 1][*g]).cast(),
+                    );
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Sets all leaves to zero.
@@ -325,6 +421,22 @@ impl MinTree {
         self.t.set_unchecked(i, v);
     }
 
+    /// Sets many leaves at once (later entries win). Nothing is changed if any value is
+    /// NaN or any index is out of range.
+    pub fn set_many(&mut self, indices: &[usize], values: &[f64]) -> Result<(), ReplayError> {
+        check_many(self.t.size, indices, values)?;
+        if let Some((&i, &v)) = indices.iter().zip(values).find(|(_, v)| v.is_nan()) {
+            return Err(ReplayError::InvalidPriority { index: i, value: v });
+        }
+        self.t.set_many(indices, values);
+        Ok(())
+    }
+
+    #[inline]
+    pub(crate) fn set_many_unchecked(&mut self, indices: &[usize], values: &[f64]) {
+        self.t.set_many(indices, values);
+    }
+
     /// Resets all leaves to +∞.
     pub fn clear(&mut self) {
         self.t.clear();
@@ -337,6 +449,23 @@ impl MinTree {
         }
         self.t.rebuild();
     }
+}
+
+fn check_many(size: usize, indices: &[usize], values: &[f64]) -> Result<(), ReplayError> {
+    if indices.len() != values.len() {
+        return Err(ReplayError::Length {
+            field: "values",
+            expected: indices.len(),
+            got: values.len(),
+        });
+    }
+    if let Some(&i) = indices.iter().find(|&&i| i >= size) {
+        return Err(ReplayError::IndexOutOfRange {
+            index: i,
+            len: size,
+        });
+    }
+    Ok(())
 }
 
 pub(crate) fn check_priority(index: usize, v: f64) -> Result<(), ReplayError> {
@@ -480,6 +609,9 @@ mod tests {
         fn totals_match_brute_force((n, ops) in ops(), qs in prop::collection::vec(0.0f64..1.0, 20)) {
             let mut s = SumTree::new(n).unwrap();
             let mut m = MinTree::new(n).unwrap();
+            prop_assert!(s.set_many(&[0], &[f64::NAN]).is_err());
+            prop_assert!(s.set_many(&[n], &[1.0]).is_err());
+            prop_assert!(m.set_many(&[0, 1], &[1.0]).is_err());
             let mut brute = vec![0.0f64; n];
             for op in &ops {
                 match *op {
@@ -496,6 +628,30 @@ mod tests {
             }
             let bmin = bm.iter().copied().fold(f64::INFINITY, f64::min);
             prop_assert_eq!(m.min(), bmin);
+            // Batched search and batched updates agree with the single versions.
+            if s.total() > 0.0 {
+                let mut us: Vec<f64> = qs.iter().map(|q| q * s.total()).collect();
+                let mut out = vec![0usize; us.len()];
+                s.find_many(&mut us, &mut out).unwrap();
+                for (q, &o) in qs.iter().zip(&out) {
+                    prop_assert_eq!(Some(o), s.find(q * s.total()));
+                }
+            }
+            let idx: Vec<usize> = (0..n).step_by(3).collect();
+            let vals: Vec<f64> = idx.iter().map(|&i| brute[i] * 0.5).collect();
+            let (mut s2, mut m2) = (s.clone(), m.clone());
+            s2.set_many(&idx, &vals).unwrap();
+            m2.set_many(&idx, &vals).unwrap();
+            for (&i, &v) in idx.iter().zip(&vals) {
+                s.set(i, v).unwrap();
+                m.set(i, v).unwrap();
+            }
+            prop_assert_eq!(&s2, &s);
+            prop_assert_eq!(&m2, &m);
+            for (&i, &v) in idx.iter().zip(&vals) {
+                brute[i] = v;
+            }
+            let total: f64 = brute.iter().sum();
             for q in qs {
                 let u = q * s.total();
                 match s.find(u) {

@@ -29,9 +29,7 @@ pub(crate) fn sample_uniform_rows<R: Rng + ?Sized>(
     }
     if replacement {
         for row in start..end {
-            let slot = rng.random_range(0..n);
-            s.gather_row(slot, row, batch, nstep, part);
-            batch.weights[row] = 1.0;
+            batch.indices[row] = rng.random_range(0..n);
         }
     } else {
         if m > n {
@@ -40,15 +38,17 @@ pub(crate) fn sample_uniform_rows<R: Rng + ?Sized>(
         for (k, j) in (n - m..n).enumerate() {
             let row = start + k;
             let t = rng.random_range(0..=j);
-            let slot = if batch.indices[start..row].contains(&t) {
+            batch.indices[row] = if batch.indices[start..row].contains(&t) {
                 j
             } else {
                 t
             };
-            // gather_row records the slot in batch.indices[row].
-            s.gather_row(slot, row, batch, nstep, part);
-            batch.weights[row] = 1.0;
         }
+    }
+    s.prefetch(&batch.indices[start..end]);
+    for row in start..end {
+        s.gather_row(batch.indices[row], row, batch, nstep, part);
+        batch.weights[row] = 1.0;
     }
     Ok(())
 }
