@@ -146,7 +146,8 @@ impl<const D: usize> Arc<D> {
         let (mut lo, mut hi) = (p.min(end), p.max(end));
         if a != 0.0 {
             let tv = -v / a;
-            if tv > 0.0 && tv < self.dt {
+            // The interval runs from 0 to dt (backward if dt < 0).
+            if tv > self.dt.min(0.0) && tv < self.dt.max(0.0) {
                 let x = at(tv);
                 if x.is_nan() {
                     return (f64::NAN, f64::NAN);

@@ -174,6 +174,15 @@ impl<const D: usize, M: ActionMode> KinoEnv<D, M> {
         let world = cfg.fixed_world()?;
         let n_fixed = world.obstacles().len();
         let (low, high, affine) = obs_layout(&cfg);
+        if affine
+            .iter()
+            .any(|&(off, scale)| !off.is_finite() || !scale.is_finite() || scale <= 0.0)
+        {
+            return Err(DiError::config(
+                "normalize_obs",
+                "the workspace or speed bound is too small or too large to normalize by",
+            ));
+        }
         let obs_space = Space::Box(
             kestrel_core::BoxSpace::from_bounds(low, high)
                 .map_err(|e| DiError::config("observation", e.to_string()))?,
@@ -276,8 +285,14 @@ impl<const D: usize, M: ActionMode> KinoEnv<D, M> {
         self.sample_layout(&start, &goal)?;
         self.steps = 0;
         self.outcome = None;
+        let obs = self.observation();
+        if let Some(x) = obs.iter().find(|x| !x.is_finite()) {
+            return Err(EnvError::Diverged(format!(
+                "reset: observation element {x} is not finite"
+            )));
+        }
         self.live = true;
-        Ok((self.observation(), Info::new()))
+        Ok((obs, Info::new()))
     }
 
     /// Draws the random obstacles, then the goal, then the start; a fixed goal or start
@@ -439,6 +454,14 @@ impl<const D: usize, M: ActionMode> KinoEnv<D, M> {
                 )
             }
         };
+        let obs = self.observation();
+        if !reward.is_finite() || obs.iter().any(|x| !x.is_finite()) {
+            self.live = false;
+            return Err(EnvError::Diverged(format!(
+                "step {}: reward {reward} or observation {obs:?} is not finite",
+                self.steps
+            )));
+        }
         let mut info = Info::new();
         let (mut terminated, mut truncated) = (false, false);
         if let Some(o) = outcome {
@@ -450,7 +473,7 @@ impl<const D: usize, M: ActionMode> KinoEnv<D, M> {
             info.insert_flag(INFO_VIOLATION, matches!(o, Outcome::Violation(_)));
         }
         Ok(Step {
-            obs: self.observation(),
+            obs,
             reward,
             terminated,
             truncated,
@@ -459,10 +482,12 @@ impl<const D: usize, M: ActionMode> KinoEnv<D, M> {
     }
 }
 
-/// Uniform in `[lo, hi]` (returns `lo` when the interval is empty or a point).
+/// Uniform in `[lo, hi]` (returns `lo` when the interval is empty or a point). Written
+/// as a convex combination so that no finite interval, however wide, overflows.
 fn uniform(rng: &mut KRng, lo: f64, hi: f64) -> f64 {
     if hi > lo {
-        rng.random_range(lo..=hi)
+        let u: f64 = rng.random();
+        (lo * (1.0 - u) + hi * u).clamp(lo, hi)
     } else {
         lo
     }

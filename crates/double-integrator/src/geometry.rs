@@ -123,7 +123,9 @@ impl<const D: usize> Aabb<D> {
             }
         }
         let tol = CONTACT_TOL;
-        let test = |t: f64| t >= 0.0 && t <= arc.dt && self.contains_tol(&arc.position(t), tol);
+        // The step spans 0..dt (backward in time if dt < 0).
+        let (t_lo, t_hi) = (arc.dt.min(0.0), arc.dt.max(0.0));
+        let test = |t: f64| t >= t_lo && t <= t_hi && self.contains_tol(&arc.position(t), tol);
         if test(0.0) || test(arc.dt) {
             return true;
         }
@@ -390,6 +392,19 @@ mod tests {
         let clear = Aabb::new([0.09, 0.051], [0.11, 0.06]).unwrap();
         assert!(above.hit_by(&arc));
         assert!(!clear.hit_by(&arc));
+    }
+
+    #[test]
+    fn backward_arcs_cover_the_interval_from_dt_to_0() {
+        // dt < 0 runs the same parabola back in time: from x = 1.1 back through the wall.
+        let wall = Aabb::new([1.0, 0.0], [1.01, 10.0]).unwrap();
+        let back = State::new([1.1, 5.0], [2.0, 0.0]).arc([0.0, 0.0], -0.1);
+        assert!(wall.hit_by(&back));
+        let ball = Sphere::new([1.0, 5.0], 0.001).unwrap();
+        assert!(ball.hit_by(&back));
+        // The vertex of a backward arc is inside the range.
+        let up = State::new([0.0], [-1.0]).arc([-10.0], -0.3);
+        assert!((up.axis_range(0).1 - 0.05).abs() < 1e-15);
     }
 
     #[test]

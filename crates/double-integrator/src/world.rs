@@ -64,6 +64,15 @@ impl<const D: usize> World<D> {
                 format!("axis {i} has zero width"),
             ));
         }
+        if let Some(i) = (0..D).find(|&i| {
+            !(workspace.max[i] - workspace.min[i]).is_finite()
+                || !(workspace.max[i] + workspace.min[i]).is_finite()
+        }) {
+            return Err(DiError::config(
+                "workspace",
+                format!("axis {i} is too large to represent its width and centre"),
+            ));
+        }
         if !(max_speed.is_finite() && max_speed > 0.0) {
             return Err(DiError::config(
                 "max_speed",
