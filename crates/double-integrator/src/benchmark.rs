@@ -173,6 +173,23 @@ impl SuccessMapOptions {
     }
 }
 
+/// A hand-written, obstacle-unaware baseline for the discrete action set: per axis,
+/// the velocity error against a desired velocity `clamp(0.8·(goalᵢ − pᵢ), ±1.5 m/s)`;
+/// the action accelerates along the axis with the largest error, in its direction.
+/// It respects the 2 m/s bound by construction and solves the obstacle-free scenarios
+/// from most starts, which makes it a floor for learned policies.
+pub fn pd_action<const D: usize>(p: &[f64; D], v: &[f64; D], goal: &[f64; D]) -> usize {
+    let mut best = (0, 0.0f64);
+    for i in 0..D {
+        let v_des = (0.8 * (goal[i] - p[i])).clamp(-1.5, 1.5);
+        let err = v_des - v[i];
+        if err.abs() > best.1.abs() {
+            best = (i, err);
+        }
+    }
+    2 * best.0 + usize::from(best.1 < 0.0)
+}
+
 /// The colour of a successful start.
 pub const SUCCESS_COLOR: &str = "#1f77b4";
 /// The colour of a failed start.
@@ -394,4 +411,24 @@ fn success_map_svg<const D: usize>(r: &BenchmarkReport<D>, o: &SuccessMapOptions
     );
     s.push_str("</svg>\n");
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pd_action_by_hand() {
+        // From rest at (1, 1) toward (9, 9): both axes want +1.5 m/s; ties go to x.
+        assert_eq!(pd_action(&[1.0, 1.0], &[0.0, 0.0], &[9.0, 9.0]), 0);
+        // x already at 1.5 m/s: y is the largest error.
+        assert_eq!(pd_action(&[1.0, 1.0], &[1.5, 0.0], &[9.0, 9.0]), 2);
+        // Goal behind on x: −x.
+        assert_eq!(pd_action(&[9.0, 5.0], &[0.0, 0.0], &[1.0, 5.0]), 1);
+        // Near the goal on z, moving too fast upward: brake (−z).
+        assert_eq!(
+            pd_action(&[5.0, 5.0, 5.0], &[0.0, 0.0, 1.0], &[5.0, 5.0, 5.1]),
+            5
+        );
+    }
 }

@@ -70,6 +70,22 @@
 //! to `[−1, 1]` by the workspace, velocities by the speed bound) or a
 //! `NormalizeObservation` wrapper.
 //!
+//! ## Baseline
+//!
+//! [`pd_action`], an obstacle-unaware velocity-tracking rule, on the benchmark (1000
+//! instances from random starts at rest, seed 0; `cargo run --release -p kestrel-di
+//! --example di_benchmark`):
+//!
+//! | scenario | 2-D | 3-D | paper's DQN (3-D) |
+//! |---|---|---|---|
+//! | S1 | 100.0% | 100.0% | 86% |
+//! | S2 | 100.0% | 100.0% | 97% (91% with a fixed goal) |
+//! | S3 | 42.9% | 56.3% | 91% |
+//! | S4 | 87.3% | 95.6% | 71% |
+//!
+//! The obstacle-free scenarios are easy for a hand-written rule; the obstacles are
+//! what a learned planner must handle.
+//!
 //! ## Env names (CLI)
 //!
 //! `di-s1` … `di-s4` (3-D), `di2d-s1` … `di2d-s4` (2-D), and the same with `-cont`
@@ -87,7 +103,8 @@ mod serde_arr;
 pub mod world;
 
 pub use benchmark::{
-    BenchmarkReport, BenchmarkSpec, InstanceResult, SuccessMapOptions, run_continuous, run_discrete,
+    BenchmarkReport, BenchmarkSpec, InstanceResult, SuccessMapOptions, pd_action, run_continuous,
+    run_discrete,
 };
 pub use dynamics::{Arc, State, checked_step, step_exact};
 pub use env::{
