@@ -283,7 +283,13 @@ impl DualGoal {
     pub fn push(&mut self, t: &Transition<'_>) -> Result<(), ReplayError> {
         t.validate(&self.success_config())?;
         let (ep, st) = (self.episode, self.step);
-        self.step = self.step.saturating_add(1);
+        if t.terminated || t.truncated {
+            // Later steps belong to a new episode even before `end_episode` is called.
+            self.episode += 1;
+            self.step = 0;
+        } else {
+            self.step = self.step.saturating_add(1);
+        }
         self.counts.pushed += 1;
         if let Window::Steps(a) = self.cfg.window {
             if a == 0 {
@@ -353,7 +359,9 @@ impl DualGoal {
     }
 
     /// Ends the current episode: the window goes to the success side if `success`,
-    /// else to the failure side. The next push starts a new episode.
+    /// else to the failure side. The next push starts a new episode. (Terminated or
+    /// truncated steps already start a new episode id, but the window is only flushed
+    /// here, because only the caller knows the outcome.)
     pub fn end_episode(&mut self, success: bool) {
         while !self.window.is_empty() {
             self.flush_one(success);

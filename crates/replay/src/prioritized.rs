@@ -158,26 +158,21 @@ impl PerIndex {
             &mut batch.indices[start..end],
         )?;
         s.prefetch(&batch.indices[start..end]);
+        // The smallest priority the weights are normalized by: over the buffer (from the
+        // min tree) or over this batch. The max weight (N·P_min)^-β belongs to it, and
+        // w_i / max_j w_j = (N·P(i))^-β / (N·P_min)^-β = (p_min / p_i)^β, computed as a
+        // ratio so that no power of a tiny probability overflows.
+        let mut p_norm = p_min;
         for row in start..end {
-            let slot = batch.indices[row];
-            s.gather_row(slot, row, batch, nstep, part);
-            let p = self.sum.get(slot).unwrap_or(p_min);
-            // w_i / max_j w_j = (N P(i))^-β / (N P_min)^-β = (p_min / p_i)^β.
-            batch.weights[row] = match self.cfg.weight_norm {
-                WeightNorm::BufferMax => (p_min / p).powf(beta) as f32,
-                WeightNorm::BatchMax => ((n as f64) * p / total).powf(-beta) as f32,
-            };
-        }
-        if self.cfg.weight_norm == WeightNorm::BatchMax {
-            let w = &mut batch.weights[start..end];
-            let max = w.iter().copied().fold(0.0f32, f32::max);
-            if max > 0.0 && max.is_finite() {
-                for x in w.iter_mut() {
-                    *x /= max;
-                }
-            } else {
-                w.fill(1.0);
+            let p = self.sum.get(batch.indices[row]).unwrap_or(p_min);
+            batch.scratch[row] = p;
+            if self.cfg.weight_norm == WeightNorm::BatchMax && (row == start || p < p_norm) {
+                p_norm = p;
             }
+        }
+        for row in start..end {
+            s.gather_row(batch.indices[row], row, batch, nstep, part);
+            batch.weights[row] = (p_norm / batch.scratch[row]).powf(beta) as f32;
         }
         Ok(())
     }
