@@ -6,7 +6,9 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use kestrel_replay::{Batch, PerConfig, Prioritized, ReplayConfig, SumTree, Transition, Uniform};
+use kestrel_replay::{
+    Batch, NStep, PerConfig, Prioritized, ReplayConfig, SumTree, Transition, Uniform,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -64,6 +66,14 @@ fn bench_uniform(c: &mut Criterion) {
             black_box(batch.rewards()[0]);
         });
     });
+    let buf = buf.with_n_step(NStep::new(5, 0.99).unwrap());
+    c.bench_function("uniform_sample64_nstep5_1e6", |b| {
+        b.iter(|| {
+            buf.sample_into(&mut batch, &mut rng).unwrap();
+            black_box(batch.rewards()[0]);
+        });
+    });
+    let mut buf = buf.with_n_step(NStep::default());
     let (o, a) = rows(&mut rng, 2);
     let t = Transition {
         obs: &o[..OBS],
