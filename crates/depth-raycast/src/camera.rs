@@ -248,7 +248,7 @@ impl Camera {
             DepthKind::Planar => (t * self.dirs[index].x).min(r),
         };
         if self.cfg.normalize {
-            (d / r).clamp(0.0, 1.0) as f32
+            if d >= r { 1.0 } else { (d / r).max(0.0) as f32 }
         } else {
             d as f32
         }

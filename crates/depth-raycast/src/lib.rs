@@ -34,15 +34,14 @@
 //! scene.push(Plane::new(Point3::origin(), Vector3::z())?);
 //! scene.push(Cylinder::new(Point3::new(5.0, 0.0, 0.0), Point3::new(5.0, 0.0, 3.0), 0.5)?);
 //!
-//! let cfg = CameraConfig::default().with_resolution(16, 16).with_normalize(false);
+//! let cfg = CameraConfig::default().with_resolution(15, 15).with_normalize(false);
 //! let cam = Camera::new(cfg)?.with_pose(Point3::new(0.0, 0.0, 1.5), UnitQuaternion::identity())?;
 //! let mut depth = vec![0.0f32; cam.pixel_count()];
 //! cam.render_into(&scene, &mut depth)?;
 //!
-//! // The pixel just right of the image center looks almost straight ahead: it hits the column
-//! // near its front face at x = 4.5.
-//! let center = depth[7 * 16 + 8];
-//! assert!((center - 4.5).abs() < 0.05, "{center}");
+//! // The center pixel (7, 7) looks straight ahead and meets the column's front at x = 4.5.
+//! let center = depth[7 * 15 + 7];
+//! assert!((center - 4.5).abs() < 1e-6, "{center}");
 //! // The bottom row sees the floor; nothing is farther than the 20 m range.
 //! assert!(depth.iter().all(|&d| d > 0.0 && d <= 20.0));
 //! # Ok::<(), kestrel_raycast::RaycastError>(())

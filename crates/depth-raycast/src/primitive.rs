@@ -525,7 +525,6 @@ fn guard(t: f64) -> f64 {
 pub(crate) struct RayBatch {
     pub n: usize,
     pub d: [[f64; BATCH]; 3],
-    pub inv: [[f64; BATCH]; 3],
 }
 
 /// Rays per batch (one 8x8 camera tile).
@@ -536,14 +535,12 @@ impl RayBatch {
         Self {
             n: 0,
             d: [[0.0; BATCH]; 3],
-            inv: [[0.0; BATCH]; 3],
         }
     }
     pub(crate) fn push(&mut self, d: &Vector3<f64>) {
         let i = self.n;
         for k in 0..3 {
             self.d[k][i] = d[k];
-            self.inv[k][i] = 1.0 / d[k];
         }
         self.n += 1;
     }
@@ -579,7 +576,7 @@ impl Prepared {
             (|$d:ident, $inv:ident| $body:expr) => {{
                 for i in 0..rays.n {
                     let $d = Vector3::new(rays.d[0][i], rays.d[1][i], rays.d[2][i]);
-                    let $inv = Vector3::new(rays.inv[0][i], rays.inv[1][i], rays.inv[2][i]);
+                    let $inv = Vector3::new(1.0 / $d.x, 1.0 / $d.y, 1.0 / $d.z);
                     let t = guard($body);
                     if t < tb[i] {
                         tb[i] = t;
