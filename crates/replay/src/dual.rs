@@ -660,6 +660,34 @@ mod tests {
         assert_eq!(rewards(b.failure()), (30..42).collect::<Vec<_>>());
     }
 
+    /// Regression: capacity 1 on both sides.
+    #[test]
+    fn capacity_one() {
+        let mut b = DualGoal::new(DualGoalConfig {
+            success_capacity: 1,
+            failure_capacity: 1,
+            ..DualGoalConfig::itd3(1, 1, 1)
+        })
+        .unwrap();
+        episode(&mut b, 0, 15, false);
+        episode(&mut b, 100, 15, true);
+        assert_eq!(rewards(b.success()), [114]);
+        assert_eq!(rewards(b.failure()), [14]);
+        let mut batch = Batch::new(20, 1, 1);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        b.sample_into(&mut batch, &mut rng).unwrap();
+        assert_eq!(
+            batch
+                .parts()
+                .iter()
+                .filter(|&&p| p == Part::Failure)
+                .count(),
+            1
+        );
+        assert!(batch.indices().iter().all(|&i| i == 0));
+        assert_eq!(b.update_priorities(&batch, &[1.0; 20]).unwrap(), 19);
+    }
+
     #[test]
     fn empty_side_falls_back() {
         let mut rng = ChaCha8Rng::seed_from_u64(0);

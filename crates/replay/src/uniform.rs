@@ -230,6 +230,28 @@ mod tests {
         );
     }
 
+    /// Regression: capacity 1, with and without replacement and with n-step targets.
+    #[test]
+    fn capacity_one() {
+        let b = filled(1, 5).with_n_step(NStep::new(3, 0.5).unwrap());
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut batch = Batch::new(3, 2, 1);
+        b.sample_into(&mut batch, &mut rng).unwrap();
+        assert_eq!(batch.indices(), &[0, 0, 0]);
+        assert_eq!(batch.rewards(), &[4.0; 3]);
+        assert_eq!(
+            batch.n_steps(),
+            &[1; 3],
+            "the only slot has no stored successor"
+        );
+        assert_eq!(batch.discounts(), &[0.5; 3]);
+        let b = b.with_replacement(false);
+        let mut one = Batch::new(1, 2, 1);
+        b.sample_into(&mut one, &mut rng).unwrap();
+        assert_eq!(one.indices(), &[0]);
+        assert!(b.sample_into(&mut batch, &mut rng).is_err());
+    }
+
     #[test]
     fn rows_are_consistent_gathers() {
         let b = filled(50, 120);
