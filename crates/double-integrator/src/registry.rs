@@ -30,6 +30,75 @@ pub const CONTINUOUS_ENV_NAMES: [&str; 8] = [
     "di2d-s4-cont",
 ];
 
+/// Every env name (discrete first, then continuous) with a one-line description, for
+/// `kestrel list`.
+pub const ENV_DESCRIPTIONS: [(&str, &str); 16] = [
+    (
+        "di-s1",
+        "3-D double integrator, scenario 1: fixed start and goal, no obstacles; 6 actions, 6-D obs",
+    ),
+    (
+        "di-s2",
+        "3-D double integrator, scenario 2: random start and goal; 6 actions, 9-D obs",
+    ),
+    (
+        "di-s3",
+        "3-D double integrator, scenario 3: random start and goal, 4 fixed boxes; 6 actions, 9-D obs",
+    ),
+    (
+        "di-s4",
+        "3-D double integrator, scenario 4: 1 random obstacle per episode; 6 actions, 12-D obs",
+    ),
+    (
+        "di2d-s1",
+        "2-D double integrator, scenario 1: fixed start and goal; 4 actions, 4-D obs",
+    ),
+    (
+        "di2d-s2",
+        "2-D double integrator, scenario 2: random start and goal; 4 actions, 6-D obs",
+    ),
+    (
+        "di2d-s3",
+        "2-D double integrator, scenario 3: 4 fixed boxes; 4 actions, 6-D obs",
+    ),
+    (
+        "di2d-s4",
+        "2-D double integrator, scenario 4: 1 random obstacle; 4 actions, 8-D obs",
+    ),
+    (
+        "di-s1-cont",
+        "3-D double integrator, scenario 1, continuous accelerations in [-1, 1]^3",
+    ),
+    (
+        "di-s2-cont",
+        "3-D double integrator, scenario 2, continuous accelerations in [-1, 1]^3",
+    ),
+    (
+        "di-s3-cont",
+        "3-D double integrator, scenario 3, continuous accelerations in [-1, 1]^3",
+    ),
+    (
+        "di-s4-cont",
+        "3-D double integrator, scenario 4, continuous accelerations in [-1, 1]^3",
+    ),
+    (
+        "di2d-s1-cont",
+        "2-D double integrator, scenario 1, continuous accelerations in [-1, 1]^2",
+    ),
+    (
+        "di2d-s2-cont",
+        "2-D double integrator, scenario 2, continuous accelerations in [-1, 1]^2",
+    ),
+    (
+        "di2d-s3-cont",
+        "2-D double integrator, scenario 3, continuous accelerations in [-1, 1]^2",
+    ),
+    (
+        "di2d-s4-cont",
+        "2-D double integrator, scenario 4, continuous accelerations in [-1, 1]^2",
+    ),
+];
+
 /// A parsed env name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EnvName {
@@ -130,6 +199,10 @@ mod tests {
             .map(|n| make_discrete(n).unwrap().observation_space().flat_dim())
             .collect();
         assert_eq!(dims, [6, 9, 9, 12, 4, 6, 6, 8]);
+        let described: Vec<&str> = ENV_DESCRIPTIONS.iter().map(|d| d.0).collect();
+        let mut all = DISCRETE_ENV_NAMES.to_vec();
+        all.extend(CONTINUOUS_ENV_NAMES);
+        assert_eq!(described, all);
         for bad in ["di-s5", "di-s0", "di-s11", "di3d-s1", "di-s1-con", ""] {
             assert!(EnvName::parse(bad).is_none(), "{bad}");
             assert!(matches!(
