@@ -190,6 +190,7 @@ pub struct QuadSim {
     rotor_x: [f64; 4],
     rotor_y: [f64; 4],
     inv_inertia: [f64; 3],
+    inv_mass: f64,
     /// `(exp(−dt/2τ), exp(−dt/τ))` with motor lag.
     decay: Option<(f64, f64)>,
 }
@@ -213,6 +214,7 @@ impl QuadSim {
             rotor_x: [pos[0][0], pos[1][0], pos[2][0], pos[3][0]],
             rotor_y: [pos[0][1], pos[1][1], pos[2][1], pos[3][1]],
             inv_inertia: params.inertia.map(|i| 1.0 / i),
+            inv_mass: 1.0 / params.mass,
             decay,
         })
     }
@@ -266,15 +268,14 @@ impl QuadSim {
 
     /// Time derivative of the rigid-body state for squared rotor speeds `w2`.
     #[inline]
-    fn deriv(&self, s: &Flat, w2: &[f64; 4]) -> Flat {
+    fn deriv(&self, s: &Flat, wrench: (f64, f64, f64, f64)) -> Flat {
         let p = &self.params;
-        let (thrust, tx, ty, tz) = self.wrench_sq(w2);
+        let (thrust, tx, ty, tz) = wrench;
         let (vx, vy, vz) = (s[3], s[4], s[5]);
         let (qw, qx, qy, qz) = (s[6], s[7], s[8], s[9]);
         let (wx, wy, wz) = (s[10], s[11], s[12]);
-        let inv_m = 1.0 / p.mass;
-        let a = thrust * inv_m;
-        let c = p.translational_drag * inv_m;
+        let a = thrust * self.inv_mass;
+        let c = p.translational_drag * self.inv_mass;
         // Third column of R(q): the body z axis in the world frame.
         let bx = 2.0 * (qx * qz + qw * qy);
         let by = 2.0 * (qy * qz - qw * qx);
@@ -360,11 +361,17 @@ impl QuadSim {
             cmd
         };
         let sq = |w: [f64; 4]| w.map(|x| x * x);
-        let (w0, wm, w1) = (sq(start), sq(mid), sq(end));
-        let k1 = self.deriv(&s0, &w0);
-        let k2 = self.deriv(&axpy(&s0, 0.5 * dt, &k1), &wm);
-        let k3 = self.deriv(&axpy(&s0, 0.5 * dt, &k2), &wm);
-        let k4 = self.deriv(&axpy(&s0, dt, &k3), &w1);
+        // Thrust and torque at the stage times: one wrench without lag, three with it.
+        let f0 = self.wrench_sq(&sq(start));
+        let (fm, f1) = if self.decay.is_some() {
+            (self.wrench_sq(&sq(mid)), self.wrench_sq(&sq(end)))
+        } else {
+            (f0, f0)
+        };
+        let k1 = self.deriv(&s0, f0);
+        let k2 = self.deriv(&axpy(&s0, 0.5 * dt, &k1), fm);
+        let k3 = self.deriv(&axpy(&s0, 0.5 * dt, &k2), fm);
+        let k4 = self.deriv(&axpy(&s0, dt, &k3), f1);
         let h6 = dt / 6.0;
         let mut s1 = [0.0; 13];
         for j in 0..13 {

@@ -209,8 +209,8 @@ pub fn euler_sin_cos(attitude: &UnitQuaternion<f64>) -> [f64; 6] {
     let r31 = 2.0 * (x * z - w * y);
     let r32 = 2.0 * (y * z + w * x);
     let r33 = 1.0 - 2.0 * (x * x + y * y);
-    let c_theta = r32.hypot(r33);
-    let c_psi = r21.hypot(r11);
+    let c_theta = (r32 * r32 + r33 * r33).sqrt();
+    let c_psi = (r21 * r21 + r11 * r11).sqrt();
     if c_theta > 1e-9 && c_psi > 1e-9 {
         let s_theta = (-r31).clamp(-1.0, 1.0);
         [
