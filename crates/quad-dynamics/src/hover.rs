@@ -109,6 +109,21 @@ impl HoverConfig {
                 });
             }
         }
+        for (name, value) in [
+            ("init_position", self.init_position),
+            ("init_velocity", self.init_velocity),
+            ("init_tilt", self.init_tilt),
+            ("init_yaw", self.init_yaw),
+            ("init_rates", self.init_rates),
+        ] {
+            if value > 1e6 {
+                return Err(QuadError::InvalidParam {
+                    name,
+                    value,
+                    reason: "must be <= 1e6",
+                });
+            }
+        }
         for (name, value) in std::iter::once(("crash_reward", self.crash_reward))
             .chain(self.target.iter().map(|&v| ("target", v)))
         {

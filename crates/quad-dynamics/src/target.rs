@@ -136,6 +136,25 @@ impl QuadTargetConfig {
                 });
             }
         }
+        for (name, value) in [
+            ("start_position_noise", self.start_position_noise),
+            ("start_attitude_noise", self.start_attitude_noise),
+        ] {
+            if value > 1e6 {
+                return Err(QuadError::InvalidParam {
+                    name,
+                    value,
+                    reason: "must be <= 1e6",
+                });
+            }
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0 && self.success_window / self.dt <= 1e7) {
+            return Err(QuadError::InvalidParam {
+                name: "success_window",
+                value: self.success_window,
+                reason: "must span at most 1e7 physics steps (and dt must be > 0)",
+            });
+        }
         if self.crash_tilt > std::f64::consts::PI {
             return Err(QuadError::InvalidParam {
                 name: "crash_tilt",

@@ -84,3 +84,54 @@ proptest! {
         }
     }
 }
+
+mod env_configs {
+    use kestrel_core::Env;
+    use kestrel_quad::{CrazyflieHoverEnv, HoverConfig, QuadTargetConfig, QuadTargetEnv};
+    use proptest::prelude::*;
+
+    fn value(typical: f64) -> impl Strategy<Value = f64> {
+        prop_oneof![1 => any::<f64>(), 3 => (0.0f64..2.0).prop_map(move |f| typical * f)]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Arbitrary config values build an env or give a typed error; a built env
+        /// resets and steps (or reports an error) without panicking.
+        #[test]
+        fn arbitrary_env_configs_never_panic(v in proptest::collection::vec(value(1.0), 10), repeat in 0usize..5) {
+            let mut c = QuadTargetConfig::default();
+            c.dt = 0.01 * v[0];
+            c.action_repeat = repeat;
+            c.episode_seconds = v[1];
+            c.start_position_noise = v[2];
+            c.start_attitude_noise = v[3];
+            c.success_window = 3.0 * v[4];
+            c.crash_tilt = v[5];
+            if let Ok(mut env) = QuadTargetEnv::new(c) {
+                env.reset(Some(1)).unwrap();
+                for _ in 0..5 {
+                    match env.step(&vec![0.0; 4]) {
+                        Ok(s) if !s.done() => prop_assert!(s.reward.is_finite()),
+                        _ => break,
+                    }
+                }
+            }
+            let mut h = HoverConfig::default();
+            h.dt = 0.01 * v[6];
+            h.init_position = v[7];
+            h.init_rates = v[8];
+            h.episode_seconds = v[9];
+            if let Ok(mut env) = CrazyflieHoverEnv::new(h) {
+                env.reset(Some(1)).unwrap();
+                for _ in 0..5 {
+                    match env.step(&vec![0.0; 4]) {
+                        Ok(s) if !s.done() => prop_assert!(s.reward.is_finite()),
+                        _ => break,
+                    }
+                }
+            }
+        }
+    }
+}
