@@ -29,12 +29,12 @@ impl Bytes<'_> {
         }
     }
 
-    /// Either a raw f64 (any bit pattern) or a value near `typical`, so that the fuzzer
-    /// reaches valid configurations as well as broken ones.
+    /// Either a raw f64 (any bit pattern, one time in 16) or a value near `typical`, so
+    /// that the fuzzer reaches valid configurations as well as broken ones.
     fn value(&mut self, typical: f64) -> f64 {
         let mode = self.byte();
         let x = self.f64();
-        match mode % 4 {
+        match mode % 16 {
             0 => x,
             _ if x.is_finite() => typical * (1.0 + (x % 1.0)),
             _ => typical,

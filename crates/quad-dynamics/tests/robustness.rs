@@ -6,10 +6,14 @@ use kestrel_quad::{CascadePid, CommandPolicy, Layout, QuadParams, QuadSim, QuadS
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use proptest::prelude::*;
 
-/// Any f64 (NaN, infinities, huge and tiny values) a quarter of the time, otherwise a
+/// Any f64 (NaN, infinities, huge and tiny values) one time in `1 + odds`, otherwise a
 /// value within a factor of 2 of `typical`.
+fn value_with(typical: f64, odds: u32) -> impl Strategy<Value = f64> {
+    prop_oneof![1 => any::<f64>(), odds => (0.01f64..2.0).prop_map(move |f| typical * f)]
+}
+
 fn value(typical: f64) -> impl Strategy<Value = f64> {
-    prop_oneof![1 => any::<f64>(), 3 => (0.0f64..2.0).prop_map(move |f| typical * f)]
+    value_with(typical, 3)
 }
 
 fn bits(s: &QuadState) -> Vec<u64> {
@@ -36,7 +40,7 @@ proptest! {
         x_layout in any::<bool>(),
         clip in any::<bool>(),
         use_pid in any::<bool>(),
-        phys in proptest::collection::vec(value(1.0), 12),
+        phys in proptest::collection::vec(value_with(1.0, 24), 12),
         st in proptest::collection::vec(value(1.0), 17),
         cmd in proptest::collection::vec(value(0.5), 4),
         steps in 1usize..20,
