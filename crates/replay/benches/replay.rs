@@ -7,7 +7,8 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use kestrel_replay::{
-    Batch, NStep, PerConfig, Prioritized, ReplayConfig, SumTree, Transition, Uniform,
+    Batch, DualGoal, DualGoalConfig, NStep, PerConfig, Prioritized, ReplayConfig, SumTree,
+    Transition, Uniform,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -197,5 +198,30 @@ fn bench_trees(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_trees, bench_uniform, bench_per);
+fn bench_dual(c: &mut Criterion) {
+    let mut buf = DualGoal::new(DualGoalConfig::itd3(CAP, OBS, ACT)).unwrap();
+    let mut pushed = 0usize;
+    fill(
+        |t| {
+            buf.push(t).unwrap();
+            pushed += 1;
+            if pushed % 200 == 0 {
+                // Every third episode fails.
+                buf.end_episode(pushed % 600 != 0);
+            }
+        },
+        CAP + CAP / 2,
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut batch = Batch::for_config(&cfg(), BATCH);
+    let tds: Vec<f32> = (0..BATCH).map(|_| rng.random_range(0.0f32..3.0)).collect();
+    c.bench_function("itd3_dual_sample64_update64_1e6", |b| {
+        b.iter(|| {
+            buf.sample_into(&mut batch, &mut rng).unwrap();
+            black_box(buf.update_priorities(&batch, &tds).unwrap());
+        });
+    });
+}
+
+criterion_group!(benches, bench_trees, bench_uniform, bench_per, bench_dual);
 criterion_main!(benches);
