@@ -139,7 +139,9 @@ pub struct ResetOptions<const D: usize> {
 /// Observation bounds: positions lie in the workspace grown by the most a single step
 /// can overshoot (`max_speed·dt + ½·accel·dt²`, which the final, violating step may
 /// reach), velocities in `±(max_speed + accel·dt)`; goal and obstacle centres in the
-/// workspace. With [`KinoConfig::normalize_obs`] these map to about `[−1, 1]`.
+/// workspace (relative targets, [`KinoConfig::relative_targets`], within ± the
+/// workspace width plus that overshoot). With [`KinoConfig::normalize_obs`] these map to
+/// about `[−1, 1]` (relative targets to about `[−2, 2]`).
 #[derive(Debug, Clone)]
 pub struct KinoEnv<const D: usize, M: ActionMode = Discrete> {
     cfg: KinoConfig<D>,
@@ -396,19 +398,27 @@ impl<const D: usize, M: ActionMode> KinoEnv<D, M> {
 
     /// The observation of the current state (eq. 4 / 5 layout, see the type docs).
     pub fn observation(&self) -> Vec<f32> {
-        let mut raw = Vec::with_capacity(self.affine.len());
-        raw.extend_from_slice(&self.state.p);
-        raw.extend_from_slice(&self.state.v);
+        let mut out = Vec::with_capacity(self.affine.len());
+        let mut push = |x: f64| {
+            let (off, scale) = self.affine[out.len()];
+            out.push(((x - off) * scale) as f32);
+        };
+        let p = &self.state.p;
+        p.iter().chain(&self.state.v).for_each(|&x| push(x));
+        // Targets: absolute centres, or relative to the agent.
+        let rel = self.cfg.relative_targets;
+        let mut push_target = |c: &[f64; D]| {
+            for i in 0..D {
+                push(if rel { c[i] - p[i] } else { c[i] });
+            }
+        };
         if self.cfg.include_goal {
-            raw.extend_from_slice(&self.goal);
+            push_target(&self.goal);
         }
         for o in &self.world.obstacles()[self.n_fixed..] {
-            raw.extend_from_slice(&o.center());
+            push_target(&o.center());
         }
-        raw.iter()
-            .zip(&self.affine)
-            .map(|(&x, &(off, scale))| ((x - off) * scale) as f32)
-            .collect()
+        out
     }
 
     /// One step with an explicit acceleration (each component within `±accel`), for
@@ -535,7 +545,14 @@ fn obs_layout<const D: usize>(cfg: &KinoConfig<D>) -> (Vec<f64>, Vec<f64>, Vec<(
     let centres = usize::from(cfg.include_goal) + cfg.random_obstacles.len();
     for _ in 0..centres {
         for i in 0..D {
-            push(ws.min[i], ws.max[i], pos_map(i));
+            if cfg.relative_targets {
+                // centre − p, with p possibly past the workspace by one step.
+                let w = ws.max[i] - ws.min[i] + slack(over_p);
+                let scale = pos_map(i).1;
+                push(-w, w, (0.0, scale));
+            } else {
+                push(ws.min[i], ws.max[i], pos_map(i));
+            }
         }
     }
     (low, high, affine)

@@ -60,37 +60,92 @@ pub enum GoalSpec<const D: usize> {
 #[non_exhaustive]
 pub struct KinoConfig<const D: usize> {
     /// The workspace box `W`.
+    #[serde(default = "dflt::workspace")]
     pub workspace: Aabb<D>,
     /// Per-axis speed bound: `|vᵢ| > max_speed` leaves the valid set.
+    #[serde(default = "dflt::max_speed")]
     pub max_speed: f64,
     /// Magnitude of the acceleration a discrete action applies, and the scale of the
     /// continuous action (`a = accel · action`, `action ∈ [−1, 1]^D`).
+    #[serde(default = "dflt::accel")]
     pub accel: f64,
     /// Time step (s).
+    #[serde(default = "dflt::dt")]
     pub dt: f64,
     /// Steps before the episode is truncated.
+    #[serde(default = "dflt::max_steps")]
     pub max_steps: usize,
     /// Radius of the goal ball (m).
+    #[serde(default = "dflt::goal_radius")]
     pub goal_radius: f64,
     /// Reward for reaching the goal (eq. 3).
+    #[serde(default = "dflt::goal_reward")]
     pub goal_reward: f64,
     /// Reward for leaving the valid set (eq. 3).
+    #[serde(default = "dflt::violation_reward")]
     pub violation_reward: f64,
     /// How the start state is chosen.
+    #[serde(default = "dflt::start")]
     pub start: StartSpec<D>,
     /// How the goal is chosen.
+    #[serde(default = "dflt::goal")]
     pub goal: GoalSpec<D>,
     /// Put the goal centre in the observation (eq. 4).
+    #[serde(default)]
     pub include_goal: bool,
     /// Obstacles that never move.
+    #[serde(default)]
     pub obstacles: Vec<Obstacle<D>>,
     /// Obstacles re-centred at random each episode (uniformly, so that each lies inside
     /// the workspace); their centres are appended to the observation (eq. 5).
+    #[serde(default)]
     pub random_obstacles: Vec<Obstacle<D>>,
     /// Scale observations to about `[−1, 1]`: positions (agent, goal, obstacles) by the
     /// workspace, `(x − mid)/half-width`, and velocities by `max_speed`. Off by default
     /// (the paper feeds raw metres and m/s).
+    #[serde(default)]
     pub normalize_obs: bool,
+    /// Give the goal and obstacle centres relative to the agent (`c − p`) instead of
+    /// absolute. Eq. 4 and 5 list absolute coordinates (the default); the seed's
+    /// implementation notes (§IV) say the network saw relative positions.
+    #[serde(default)]
+    pub relative_targets: bool,
+}
+
+/// Serde defaults for missing config fields: the values of `KinoConfig::default()`.
+mod dflt {
+    use super::{Aabb, GoalSpec, KinoConfig, StartSpec};
+
+    pub(super) fn workspace<const D: usize>() -> Aabb<D> {
+        KinoConfig::<D>::default().workspace
+    }
+    pub(super) fn start<const D: usize>() -> StartSpec<D> {
+        KinoConfig::<D>::default().start
+    }
+    pub(super) fn goal<const D: usize>() -> GoalSpec<D> {
+        KinoConfig::<D>::default().goal
+    }
+    pub(super) fn max_speed() -> f64 {
+        2.0
+    }
+    pub(super) fn accel() -> f64 {
+        1.0
+    }
+    pub(super) fn dt() -> f64 {
+        0.1
+    }
+    pub(super) fn max_steps() -> usize {
+        400
+    }
+    pub(super) fn goal_radius() -> f64 {
+        0.5
+    }
+    pub(super) fn goal_reward() -> f64 {
+        1000.0
+    }
+    pub(super) fn violation_reward() -> f64 {
+        -1000.0
+    }
 }
 
 impl<const D: usize> Default for KinoConfig<D> {
@@ -100,13 +155,13 @@ impl<const D: usize> Default for KinoConfig<D> {
                 min: [0.0; D],
                 max: [10.0; D],
             },
-            max_speed: 2.0,
-            accel: 1.0,
-            dt: 0.1,
-            max_steps: 400,
-            goal_radius: 0.5,
-            goal_reward: 1000.0,
-            violation_reward: -1000.0,
+            max_speed: dflt::max_speed(),
+            accel: dflt::accel(),
+            dt: dflt::dt(),
+            max_steps: dflt::max_steps(),
+            goal_radius: dflt::goal_radius(),
+            goal_reward: dflt::goal_reward(),
+            violation_reward: dflt::violation_reward(),
             start: StartSpec::Fixed {
                 state: State::at_rest([S1_START; D]),
             },
@@ -117,6 +172,7 @@ impl<const D: usize> Default for KinoConfig<D> {
             obstacles: Vec::new(),
             random_obstacles: Vec::new(),
             normalize_obs: false,
+            relative_targets: false,
         }
     }
 }
@@ -516,5 +572,12 @@ mod tests {
             assert_eq!(serde_json::from_str::<KinoConfig<3>>(&json).unwrap(), c);
             assert!(serde_json::from_str::<KinoConfig<2>>(&json).is_err());
         }
+        // Missing fields take the defaults; unknown ones are rejected.
+        let c: KinoConfig<3> =
+            serde_json::from_str(r#"{"dt": 0.05, "goal": {"kind": "random"}}"#).unwrap();
+        assert_eq!(c.dt, 0.05);
+        assert_eq!(c.goal, GoalSpec::Random);
+        assert_eq!(c.max_steps, 400);
+        assert!(serde_json::from_str::<KinoConfig<3>>(r#"{"dtt": 0.05}"#).is_err());
     }
 }

@@ -215,6 +215,27 @@ fn normalized_observations_lie_near_the_unit_box() {
 }
 
 #[test]
+fn relative_targets_are_centre_minus_position() {
+    let mut cfg: KinoConfig<2> = Scenario::S4.config().unwrap();
+    cfg.relative_targets = true;
+    let mut env = KinoEnv2::new(cfg.clone()).unwrap();
+    let (obs, _) = env.reset(Some(4)).unwrap();
+    let p = env.state().p;
+    let (g, o) = (env.goal(), env.random_obstacles()[0].center());
+    let expect = [g[0] - p[0], g[1] - p[1], o[0] - p[0], o[1] - p[1]];
+    for (k, e) in expect.iter().enumerate() {
+        assert!(
+            (f64::from(obs[4 + k]) - e).abs() < 1e-5,
+            "{k}: {} vs {e}",
+            obs[4 + k]
+        );
+    }
+    check_env(&mut env, 3).unwrap();
+    cfg.normalize_obs = true;
+    check_env(&mut KinoEnv::<2, Continuous>::new(cfg).unwrap(), 3).unwrap();
+}
+
+#[test]
 fn resets_are_deterministic_under_a_seed() {
     for s in Scenario::ALL {
         let mut a = KinoEnv3::scenario(s).unwrap();
