@@ -109,6 +109,7 @@ fuzz_target!(|data: &[u8]| {
     cfg.goal_radius = b.value(0.5);
     cfg.max_steps = usize::from(b.byte()) + 1;
     cfg.normalize_obs = b.byte() % 2 == 0;
+    cfg.relative_targets = b.byte() % 2 == 0;
     match b.byte() % 3 {
         0 => {
             cfg.goal = GoalSpec::Fixed {
