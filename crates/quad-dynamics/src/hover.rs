@@ -353,7 +353,8 @@ impl Env for CrazyflieHoverEnv {
         let mut info = Info::new().with(TRACKING_ERROR, d);
         if terminated || truncated {
             self.live = false;
-            let success = !terminated && self.last_far + self.window_steps <= self.steps;
+            let success =
+                !terminated && self.last_far.saturating_add(self.window_steps) <= self.steps;
             info.insert_flag(Info::SUCCESS, success);
             info.insert_flag(CRASHED, terminated);
         }

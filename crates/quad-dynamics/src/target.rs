@@ -413,8 +413,9 @@ impl QuadTargetEnv {
             self.window[1..=self.physics_steps].iter().sum()
         };
         let covered = self.physics_steps >= self.window.len();
-        let success =
-            !crashed && covered && self.last_far + self.window.len() <= self.physics_steps;
+        let success = !crashed
+            && covered
+            && self.last_far.saturating_add(self.window.len()) <= self.physics_steps;
         info.insert_flag(Info::SUCCESS, success);
         info.insert(TRACKING_RMSE, (window_sum / n as f64).sqrt());
         info.insert(
