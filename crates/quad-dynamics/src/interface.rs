@@ -284,7 +284,9 @@ impl AttitudeInterface {
         self.inner.pid.reset();
     }
 
-    /// Holds the normalized `action` for one control period.
+    /// Holds the normalized `action` for one control period. An invalid action is
+    /// rejected before any physics step; if a physics step fails (divergence), `state`
+    /// holds the last valid physics step.
     pub fn apply(&mut self, state: &mut QuadState, action: [f64; 4]) -> Result<(), QuadError> {
         self.apply_with(state, action, |_, _| true).map(|_| ())
     }
@@ -379,7 +381,9 @@ impl VelocityInterface {
         self.inner.pid.reset();
     }
 
-    /// Holds the normalized `action` for one control period.
+    /// Holds the normalized `action` for one control period. An invalid action is
+    /// rejected before any physics step; if a physics step fails (divergence), `state`
+    /// holds the last valid physics step.
     pub fn apply(&mut self, state: &mut QuadState, action: [f64; 4]) -> Result<(), QuadError> {
         self.apply_with(state, action, |_, _| true).map(|_| ())
     }

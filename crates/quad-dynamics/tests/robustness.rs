@@ -139,3 +139,57 @@ mod env_configs {
         }
     }
 }
+
+mod interfaces {
+    use kestrel_quad::{
+        AttitudeInterface, CommandPolicy, InterfaceConfig, QuadParams, QuadState, VelocityInterface,
+    };
+    use nalgebra::{UnitQuaternion, Vector3};
+    use proptest::prelude::*;
+
+    fn action() -> impl Strategy<Value = f64> {
+        prop_oneof![1 => any::<f64>(), 6 => -1.0f64..=1.0, 1 => -3.0f64..3.0]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Any action sequence through either interface, from a random attitude, gives a
+        /// finite state or a typed error that leaves the state alone.
+        #[test]
+        fn interfaces_give_finite_states_or_errors(
+            crazyflie in any::<bool>(),
+            velocity in any::<bool>(),
+            clip in any::<bool>(),
+            euler in proptest::array::uniform3(-3.0f64..3.0),
+            actions in proptest::collection::vec(proptest::array::uniform4(action()), 1..20),
+        ) {
+            let mut config = InterfaceConfig::default();
+            config.params = if crazyflie { QuadParams::crazyflie2() } else { QuadParams::seed_quadcopter() };
+            if clip {
+                config.action_policy = CommandPolicy::Clip;
+            }
+            let mut state = QuadState {
+                attitude: UnitQuaternion::from_euler_angles(euler[0], euler[1], euler[2]),
+                ..QuadState::hovering(Vector3::new(0.0, 0.0, 50.0), &config.params)
+            };
+            let mut att = AttitudeInterface::new(&config).unwrap();
+            let mut vel = VelocityInterface::new(&config).unwrap();
+            for a in actions {
+                let before = state;
+                let r = if velocity { vel.apply(&mut state, a) } else { att.apply(&mut state, a) };
+                if r.is_ok() {
+                    prop_assert!(state.is_finite());
+                } else {
+                    let valid = a.iter().all(|v| v.is_finite() && (clip || v.abs() <= 1.0));
+                    // Invalid actions are rejected before any physics step.
+                    if !valid {
+                        prop_assert_eq!(state, before);
+                    }
+                    prop_assert!(state.is_finite());
+                    break;
+                }
+            }
+        }
+    }
+}
