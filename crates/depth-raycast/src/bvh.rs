@@ -13,8 +13,9 @@ pub(crate) const STACK: usize = 64;
 /// Absolute padding added to every primitive box (metres), so that rounding in a kernel can never
 /// report a hit outside the box the broad phase tests.
 const PAD_ABS: f64 = 1e-7;
-/// Relative padding (times the largest coordinate magnitude).
-const PAD_REL: f64 = 1e-9;
+/// Relative padding (times the largest coordinate magnitude): the kernels' quadratics lose
+/// about `sqrt(eps) * |origin - center|` to cancellation, about 3e-8 relative.
+pub(crate) const PAD_REL: f64 = 1e-6;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Bounds {
@@ -51,12 +52,18 @@ impl Bounds {
     }
     /// Slab test: entry distance of the ray `o + t d` (with `inv = 1/d`), or `INFINITY`.
     #[inline]
-    pub(crate) fn ray_entry(&self, o: &Point3<f64>, inv: &Vector3<f64>, t_max: f64) -> f64 {
+    pub(crate) fn ray_entry(
+        &self,
+        o: &Point3<f64>,
+        inv: &Vector3<f64>,
+        t_max: f64,
+        margin: f64,
+    ) -> f64 {
         let mut tn = 0.0f64;
         let mut tf = t_max;
         for i in 0..3 {
-            let t1 = (self.lo[i] - o[i]) * inv[i];
-            let t2 = (self.hi[i] - o[i]) * inv[i];
+            let t1 = (self.lo[i] - margin - o[i]) * inv[i];
+            let t2 = (self.hi[i] + margin - o[i]) * inv[i];
             tn = tn.max(t1.min(t2));
             tf = tf.min(t1.max(t2));
         }

@@ -172,7 +172,7 @@ impl Camera {
         position: Point3<f64>,
         orientation: UnitQuaternion<f64>,
     ) -> Result<(), RaycastError> {
-        finite("camera position", position.coords.as_slice())?;
+        crate::primitive::check_point("camera position", &position)?;
         finite("camera orientation", orientation.coords.as_slice())?;
         let q = UnitQuaternion::new_normalize(orientation.into_inner());
         finite("camera orientation", q.coords.as_slice())?;

@@ -112,7 +112,7 @@ impl RayFan {
                 got: out.len(),
             });
         }
-        finite("fan origin", origin.coords.as_slice())?;
+        crate::primitive::check_point("fan origin", origin)?;
         finite("fan yaw", &[yaw])?;
         for (k, o) in out.iter_mut().enumerate() {
             let d = self.direction(k, yaw).unwrap_or_else(Vector3::x);

@@ -20,7 +20,7 @@ pub const MAX_COORD: f64 = 1.0e9;
 /// Sentinel "no hit" distance used by the kernels.
 pub(crate) const NO_HIT: f64 = f64::INFINITY;
 
-fn check_point(what: &'static str, p: &Point3<f64>) -> Result<(), RaycastError> {
+pub(crate) fn check_point(what: &'static str, p: &Point3<f64>) -> Result<(), RaycastError> {
     check_vec(what, &p.coords)
 }
 
@@ -662,6 +662,7 @@ impl Primitive {
     /// the first point of the solid, if it is within `max_t` (a distance in metres).
     /// Returns `None` for a zero or non-finite direction.
     pub fn cast_ray(&self, origin: &Point3<f64>, dir: &Vector3<f64>, max_t: f64) -> Option<f64> {
+        check_point("ray origin", origin).ok()?;
         let d = unit("ray direction", dir).ok()?.into_inner();
         let inv = Vector3::new(1.0 / d.x, 1.0 / d.y, 1.0 / d.z);
         let t = self.prepare(origin).eval(&d, &inv);

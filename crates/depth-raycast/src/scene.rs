@@ -20,7 +20,7 @@ pub struct Ray {
 impl Ray {
     /// A ray from `origin` along `dir` (normalized here; must be finite and non-zero).
     pub fn new(origin: Point3<f64>, dir: Vector3<f64>) -> Result<Self, RaycastError> {
-        crate::error::finite("ray origin", origin.coords.as_slice())?;
+        crate::primitive::check_point("ray origin", &origin)?;
         Ok(Self {
             origin,
             dir: unit("ray direction", &dir)?,
@@ -174,8 +174,9 @@ impl Scene {
         for &i in &self.unbounded {
             test(i);
         }
+        let margin = crate::bvh::PAD_REL * ray.origin.coords.amax();
         self.bvh.traverse(
-            |b| b.ray_entry(&ray.origin, &inv, best.get()) <= best.get(),
+            |b| b.ray_entry(&ray.origin, &inv, best.get(), margin) <= best.get(),
             &mut test,
         );
         (best_i != usize::MAX).then(|| (best.get(), best_i))
@@ -229,9 +230,17 @@ impl Scene {
         p1: &Point3<f64>,
         radius: f64,
     ) -> Result<Option<SweepHit>, RaycastError> {
-        crate::error::finite("sweep start", p0.coords.as_slice())?;
-        crate::error::finite("sweep end", p1.coords.as_slice())?;
+        crate::primitive::check_point("sweep start", p0)?;
+        crate::primitive::check_point("sweep end", p1)?;
         non_negative("sweep radius", radius)?;
+        if radius > crate::primitive::MAX_COORD {
+            return Err(RaycastError::OutOfRange {
+                what: "sweep radius",
+                requirement: "<= 1e9",
+                value: radius,
+            });
+        }
+        let margin = crate::bvh::PAD_REL * p0.coords.amax().max(p1.coords.amax());
         let v = p1 - p0;
         let len = v.norm();
         if !len.is_finite() {
@@ -267,7 +276,7 @@ impl Scene {
                     lo: b.lo.add_scalar(-radius),
                     hi: b.hi.add_scalar(radius),
                 };
-                grown.ray_entry(p0, &inv, best.get()) <= best.get()
+                grown.ray_entry(p0, &inv, best.get(), margin) <= best.get()
             },
             &mut test,
         );

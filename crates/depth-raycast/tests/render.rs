@@ -10,13 +10,14 @@ use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn random_primitive(rng: &mut ChaCha8Rng, spread: f64) -> Primitive {
+fn random_primitive(rng: &mut ChaCha8Rng, spread: f64, offset: Vector3<f64>) -> Primitive {
     let p = |rng: &mut ChaCha8Rng| {
-        Point3::new(
-            rng.random_range(-spread..spread),
-            rng.random_range(-spread..spread),
-            rng.random_range(-spread..spread),
-        )
+        offset
+            + Vector3::new(
+                rng.random_range(-spread..spread),
+                rng.random_range(-spread..spread),
+                rng.random_range(-spread..spread),
+            )
     };
     let v = |rng: &mut ChaCha8Rng| {
         Vector3::new(
@@ -28,9 +29,10 @@ fn random_primitive(rng: &mut ChaCha8Rng, spread: f64) -> Primitive {
     loop {
         let kind = rng.random_range(0..6);
         let c = p(rng);
+        let c = Point3::from(c);
         let r = rng.random_range(0.05..1.5);
         let prim: Result<Primitive, _> = match kind {
-            0 => Plane::new(c * 3.0, v(rng)).map(Into::into),
+            0 => Plane::new(Point3::from(c * 3.0), v(rng)).map(Into::into),
             1 => Aabb::from_center(c, v(rng).abs() + Vector3::repeat(0.05)).map(Into::into),
             2 => Obb::new(
                 c,
@@ -49,11 +51,11 @@ fn random_primitive(rng: &mut ChaCha8Rng, spread: f64) -> Primitive {
 }
 
 /// A random scene of `n` primitives: a few half-spaces far away and bounded shapes around.
-pub fn random_scene(seed: u64, n: usize) -> Scene {
+pub fn random_scene(seed: u64, n: usize, offset: Vector3<f64>) -> Scene {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut prims = Vec::new();
     while prims.len() < n {
-        let p = random_primitive(&mut rng, 10.0);
+        let p = random_primitive(&mut rng, 10.0, offset);
         // Keep half-spaces rare so that they do not swallow the camera.
         if matches!(p, Primitive::Plane(_)) && rng.random_range(0..4) != 0 {
             continue;
@@ -104,7 +106,7 @@ proptest! {
         pitch in -1.5f64..1.5,
         roll in -3.2f64..3.2,
     ) {
-        let scene = random_scene(seed, n);
+        let scene = random_scene(seed, n, Vector3::zeros());
         let cfg = CameraConfig::default()
             .with_resolution(w, h)
             .with_hfov_deg(fov)
@@ -119,6 +121,32 @@ proptest! {
             )
             .unwrap();
         assert_frames_equal(&cam, &scene);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+
+    /// Far from the origin the kernels lose precision to cancellation; the broad phase's padding
+    /// keeps the culled render identical to the brute-force one there too.
+    #[test]
+    fn tiled_render_equals_brute_force_far_away(
+        seed in any::<u64>(),
+        n in 1usize..60,
+        exp in 3i32..9,
+        yaw in -3.2f64..3.2,
+    ) {
+        let offset = Vector3::new(1.0, -0.7, 0.4) * 10f64.powi(exp);
+        let scene = random_scene(seed, n, offset);
+        let cam = Camera::new(CameraConfig::default().with_resolution(24, 20).with_max_range(30.0))
+            .unwrap()
+            .with_pose(Point3::from(offset), UnitQuaternion::from_euler_angles(0.0, 0.2, yaw))
+            .unwrap();
+        assert_frames_equal(&cam, &scene);
+        let ray = cam.ray(5, 5).unwrap();
+        let a = scene.cast_ray(&ray, 30.0).map(|h| h.t);
+        let b = scene.cast_ray_brute_force(&ray, 30.0).map(|h| h.t);
+        prop_assert_eq!(a, b);
     }
 }
 
