@@ -56,6 +56,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             out.join(format!("di-s{k}-pd.svg")),
             &SuccessMapOptions::titled(format!("3-D scenario {k}, PD baseline (x-y)")),
         )?;
+        r3.write_success_map(
+            out.join(format!("di-s{k}-pd-iso.svg")),
+            &SuccessMapOptions::titled(format!("3-D scenario {k}, PD baseline")).isometric(),
+        )?;
         println!(
             "| S{k} | {:.1}% | {:.1}% |",
             100.0 * r2.success_rate(),

@@ -131,14 +131,25 @@ impl<const D: usize> BenchmarkReport<D> {
     }
 }
 
+/// How start points are projected onto the page.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum Projection {
+    /// Two coordinate axes (horizontal, vertical): `Axes(0, 1)` is the x-y plane. An
+    /// axis beyond the dimension reads as 0.
+    Axes(usize, usize),
+    /// An orthographic view along the diagonal (1, 1, 1) of the first three axes, with
+    /// z up, like the paper's 3-D scatter plots. Boxes are drawn as wire frames.
+    Isometric,
+}
+
 /// How to draw a success map.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
 pub struct SuccessMapOptions {
-    /// The two axes to project on (horizontal, vertical); `[0, 1]` is the x-y plane.
-    /// An axis beyond the dimension is read as 0.
-    pub axes: [usize; 2],
-    /// Width of the plot area in pixels (its height follows the workspace's aspect).
+    /// The projection.
+    pub projection: Projection,
+    /// Width of the plot area in pixels (its height follows the projected workspace).
     pub width: u32,
     /// Radius of a start point in pixels.
     pub point_radius: f64,
@@ -149,7 +160,7 @@ pub struct SuccessMapOptions {
 impl Default for SuccessMapOptions {
     fn default() -> Self {
         Self {
-            axes: [0, 1],
+            projection: Projection::Axes(0, 1),
             width: 480,
             point_radius: 2.5,
             title: "Benchmark success map".into(),
@@ -166,9 +177,15 @@ impl SuccessMapOptions {
         }
     }
 
-    /// The same with other axes.
+    /// The same projected on two axes.
     pub fn with_axes(mut self, h: usize, v: usize) -> Self {
-        self.axes = [h, v];
+        self.projection = Projection::Axes(h, v);
+        self
+    }
+
+    /// The same in the isometric projection.
+    pub fn isometric(mut self) -> Self {
+        self.projection = Projection::Isometric;
         self
     }
 }
@@ -272,17 +289,101 @@ fn xml_escape(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
+/// World point to page coordinates (before scaling; y up).
+fn project<const D: usize>(proj: Projection, p: &[f64; D]) -> (f64, f64) {
+    match proj {
+        Projection::Axes(h, v) => (coord(p, h), coord(p, v)),
+        Projection::Isometric => {
+            let (x, y, z) = (coord(p, 0), coord(p, 1), coord(p, 2));
+            // Orthonormal screen axes for a view along (1, 1, 1): u = (1, −1, 0)/√2,
+            // w = (−1, −1, 2)/√6.
+            (
+                (x - y) * std::f64::consts::FRAC_1_SQRT_2,
+                (2.0 * z - x - y) / 6f64.sqrt(),
+            )
+        }
+    }
+}
+
+/// The corners of a box (over the first three axes) and its edges as corner pairs.
+fn box_corners<const D: usize>(b: &Aabb<D>) -> Vec<[f64; D]> {
+    let k = D.min(3);
+    (0..1usize << k)
+        .map(|bits| {
+            let mut c = b.min;
+            for i in 0..k {
+                if bits >> i & 1 == 1 {
+                    c[i] = b.max[i];
+                }
+            }
+            c
+        })
+        .collect()
+}
+
+fn box_edges(n_corners: usize) -> Vec<(usize, usize)> {
+    let mut edges = Vec::new();
+    for a in 0..n_corners {
+        for bit in 0..3 {
+            let b = a ^ (1 << bit);
+            if b < n_corners && a < b {
+                edges.push((a, b));
+            }
+        }
+    }
+    edges
+}
+
+struct Page {
+    x0: f64,
+    y1: f64,
+    scale: f64,
+    ml: f64,
+    mt: f64,
+}
+
+impl Page {
+    fn px(&self, x: f64) -> f64 {
+        self.ml + (x - self.x0) * self.scale
+    }
+    fn py(&self, y: f64) -> f64 {
+        self.mt + (self.y1 - y) * self.scale
+    }
+}
+
 fn success_map_svg<const D: usize>(r: &BenchmarkReport<D>, o: &SuccessMapOptions) -> String {
-    let [ax, ay] = o.axes;
-    let (x0, x1) = (coord(&r.workspace.min, ax), coord(&r.workspace.max, ax));
-    let (y0, y1) = (coord(&r.workspace.min, ay), coord(&r.workspace.max, ay));
+    let proj = o.projection;
+    let corners: Vec<(f64, f64)> = box_corners(&r.workspace)
+        .iter()
+        .map(|c| project(proj, c))
+        .collect();
+    let fold = |f: fn(f64, f64) -> f64, init: f64, sel: fn(&(f64, f64)) -> f64| {
+        corners.iter().map(sel).fold(init, f)
+    };
+    let (x0, x1) = (
+        fold(f64::min, f64::INFINITY, |c| c.0),
+        fold(f64::max, f64::NEG_INFINITY, |c| c.0),
+    );
+    let (y0, y1) = (
+        fold(f64::min, f64::INFINITY, |c| c.1),
+        fold(f64::max, f64::NEG_INFINITY, |c| c.1),
+    );
     let (wx, wy) = ((x1 - x0).max(1e-12), (y1 - y0).max(1e-12));
     let w = f64::from(o.width.max(16));
     let scale = w / wx;
     let h = wy * scale;
     let (ml, mt, mb) = (40.0, 48.0, 40.0);
-    let px = |x: f64| ml + (x - x0) * scale;
-    let py = |y: f64| mt + (y1 - y) * scale;
+    let page = Page {
+        x0,
+        y1,
+        scale,
+        ml,
+        mt,
+    };
+    let pt = |p: &[f64; D]| {
+        let (x, y) = project(proj, p);
+        (page.px(x), page.py(y))
+    };
     let (tw, th) = (w + ml + 20.0, h + mt + mb);
     let mut s = String::new();
     let _ = writeln!(
@@ -307,34 +408,46 @@ fn success_map_svg<const D: usize>(r: &BenchmarkReport<D>, o: &SuccessMapOptions
         r#"<text x="{ml}" y="36"><tspan fill="{SUCCESS_COLOR}">● succeeded {ok}</tspan>  <tspan fill="{FAILURE_COLOR}">● failed {}</tspan>  (success {rate:.1}% of {n})</text>"#,
         n - ok
     );
-    let _ = writeln!(
-        s,
-        r##"<rect x="{:.2}" y="{:.2}" width="{:.2}" height="{:.2}" fill="none" stroke="#333"/>"##,
-        px(x0),
-        py(y1),
-        w,
-        h
-    );
-    for ob in &r.obstacles {
-        match ob {
-            Obstacle::Box(b) => {
-                let (bx0, bx1) = (coord(&b.min, ax), coord(&b.max, ax));
-                let (by0, by1) = (coord(&b.min, ay), coord(&b.max, ay));
-                let _ = writeln!(
-                    s,
-                    r##"<rect class="obstacle" x="{:.2}" y="{:.2}" width="{:.2}" height="{:.2}" fill="#bbbbbb" fill-opacity="0.6" stroke="#777"/>"##,
-                    px(bx0),
-                    py(by1),
-                    (bx1 - bx0) * scale,
-                    (by1 - by0) * scale
+    // A box: a rectangle in an axis projection, a wire frame in the isometric one.
+    let draw_box = |s: &mut String, b: &Aabb<D>, class: &str, fill: &str, stroke: &str| match proj {
+        Projection::Axes(..) => {
+            let (ax0, ay0) = pt(&b.min);
+            let (ax1, ay1) = pt(&b.max);
+            let _ = writeln!(
+                s,
+                r#"<rect class="{class}" x="{:.2}" y="{:.2}" width="{:.2}" height="{:.2}" fill="{fill}" fill-opacity="0.6" stroke="{stroke}"/>"#,
+                ax0.min(ax1),
+                ay0.min(ay1),
+                (ax1 - ax0).abs(),
+                (ay1 - ay0).abs()
+            );
+        }
+        Projection::Isometric => {
+            let c: Vec<(f64, f64)> = box_corners(b).iter().map(&pt).collect();
+            let mut d = String::new();
+            for (a, e) in box_edges(c.len()) {
+                let _ = write!(
+                    d,
+                    "M{:.2} {:.2}L{:.2} {:.2}",
+                    c[a].0, c[a].1, c[e].0, c[e].1
                 );
             }
+            let _ = writeln!(
+                s,
+                r#"<path class="{class}" d="{d}" fill="none" stroke="{stroke}"/>"#
+            );
+        }
+    };
+    draw_box(&mut s, &r.workspace, "workspace", "none", "#333");
+    for ob in &r.obstacles {
+        match ob {
+            Obstacle::Box(b) => draw_box(&mut s, b, "obstacle", "#bbbbbb", "#777"),
             Obstacle::Sphere(sp) => {
+                // Orthographic projections keep a sphere's radius.
+                let (cx, cy) = pt(&sp.center);
                 let _ = writeln!(
                     s,
-                    r##"<circle class="obstacle" cx="{:.2}" cy="{:.2}" r="{:.2}" fill="#bbbbbb" fill-opacity="0.6" stroke="#777"/>"##,
-                    px(coord(&sp.center, ax)),
-                    py(coord(&sp.center, ay)),
+                    r##"<circle class="obstacle" cx="{cx:.2}" cy="{cy:.2}" r="{:.2}" fill="#bbbbbb" fill-opacity="0.6" stroke="#777"/>"##,
                     sp.radius * scale
                 );
             }
@@ -342,11 +455,10 @@ fn success_map_svg<const D: usize>(r: &BenchmarkReport<D>, o: &SuccessMapOptions
     }
     if let Some(first) = r.instances.first() {
         if r.instances.iter().all(|i| i.goal == first.goal) {
+            let (cx, cy) = pt(&first.goal);
             let _ = writeln!(
                 s,
-                r##"<circle class="goal" cx="{:.2}" cy="{:.2}" r="{:.2}" fill="#2ca02c" fill-opacity="0.5" stroke="#2ca02c"/>"##,
-                px(coord(&first.goal, ax)),
-                py(coord(&first.goal, ay)),
+                r##"<circle class="goal" cx="{cx:.2}" cy="{cy:.2}" r="{:.2}" fill="#2ca02c" fill-opacity="0.5" stroke="#2ca02c"/>"##,
                 r.goal_radius * scale
             );
         }
@@ -357,58 +469,68 @@ fn success_map_svg<const D: usize>(r: &BenchmarkReport<D>, o: &SuccessMapOptions
         } else {
             ("fail", FAILURE_COLOR)
         };
+        let (cx, cy) = pt(&inst.start);
         let _ = writeln!(
             s,
-            r#"<circle class="{class}" cx="{:.2}" cy="{:.2}" r="{}" fill="{color}" fill-opacity="0.8"/>"#,
-            px(coord(&inst.start, ax)),
-            py(coord(&inst.start, ay)),
+            r#"<circle class="{class}" cx="{cx:.2}" cy="{cy:.2}" r="{}" fill="{color}" fill-opacity="0.8"/>"#,
             o.point_radius
         );
     }
-    let names = ["x", "y", "z"];
-    let name = |a: usize| {
-        names
-            .get(a)
-            .map_or_else(|| format!("axis {a}"), |n| (*n).to_string())
-    };
-    let _ = writeln!(
-        s,
-        r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{} (m)</text>"#,
-        ml + w / 2.0,
-        th - 10.0,
-        name(ax)
-    );
-    let _ = writeln!(
-        s,
-        r#"<text x="12" y="{:.2}" transform="rotate(-90 12 {:.2})" text-anchor="middle">{} (m)</text>"#,
-        mt + h / 2.0,
-        mt + h / 2.0,
-        name(ay)
-    );
-    let _ = writeln!(
-        s,
-        r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{x0}</text>"#,
-        px(x0),
-        mt + h + 14.0
-    );
-    let _ = writeln!(
-        s,
-        r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{x1}</text>"#,
-        px(x1),
-        mt + h + 14.0
-    );
-    let _ = writeln!(
-        s,
-        r#"<text x="{:.2}" y="{:.2}" text-anchor="end">{y0}</text>"#,
-        ml - 4.0,
-        py(y0)
-    );
-    let _ = writeln!(
-        s,
-        r#"<text x="{:.2}" y="{:.2}" text-anchor="end">{y1}</text>"#,
-        ml - 4.0,
-        py(y1) + 10.0
-    );
+    if let Projection::Axes(ax, ay) = proj {
+        let names = ["x", "y", "z"];
+        let name = |a: usize| {
+            names
+                .get(a)
+                .map_or_else(|| format!("axis {a}"), |n| (*n).to_string())
+        };
+        let (lx0, lx1) = (coord(&r.workspace.min, ax), coord(&r.workspace.max, ax));
+        let (ly0, ly1) = (coord(&r.workspace.min, ay), coord(&r.workspace.max, ay));
+        let _ = writeln!(
+            s,
+            r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{} (m)</text>"#,
+            ml + w / 2.0,
+            th - 10.0,
+            name(ax)
+        );
+        let _ = writeln!(
+            s,
+            r#"<text x="12" y="{:.2}" transform="rotate(-90 12 {:.2})" text-anchor="middle">{} (m)</text>"#,
+            mt + h / 2.0,
+            mt + h / 2.0,
+            name(ay)
+        );
+        let _ = writeln!(
+            s,
+            r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{lx0}</text>"#,
+            page.px(lx0),
+            mt + h + 14.0
+        );
+        let _ = writeln!(
+            s,
+            r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">{lx1}</text>"#,
+            page.px(lx1),
+            mt + h + 14.0
+        );
+        let _ = writeln!(
+            s,
+            r#"<text x="{:.2}" y="{:.2}" text-anchor="end">{ly0}</text>"#,
+            ml - 4.0,
+            page.py(ly0)
+        );
+        let _ = writeln!(
+            s,
+            r#"<text x="{:.2}" y="{:.2}" text-anchor="end">{ly1}</text>"#,
+            ml - 4.0,
+            page.py(ly1) + 10.0
+        );
+    } else {
+        let _ = writeln!(
+            s,
+            r#"<text x="{:.2}" y="{:.2}" text-anchor="middle">view along (1, 1, 1), z up</text>"#,
+            ml + w / 2.0,
+            th - 10.0
+        );
+    }
     s.push_str("</svg>\n");
     s
 }
@@ -416,6 +538,22 @@ fn success_map_svg<const D: usize>(r: &BenchmarkReport<D>, o: &SuccessMapOptions
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn isometric_projection_is_orthonormal() {
+        // Unit steps along x, y, z project to vectors of length √(2/3) (an orthographic
+        // view along the diagonal), and the diagonal itself to a point.
+        let o = project(Projection::Isometric, &[0.0, 0.0, 0.0]);
+        for e in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]] {
+            let q = project(Projection::Isometric, &e);
+            let len = (q.0 - o.0).hypot(q.1 - o.1);
+            assert!((len - (2.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        }
+        let d = project(Projection::Isometric, &[1.0, 1.0, 1.0]);
+        assert!(d.0.abs() < 1e-12 && d.1.abs() < 1e-12);
+        assert_eq!(box_edges(8).len(), 12);
+        assert_eq!(box_edges(4).len(), 4);
+    }
 
     #[test]
     fn pd_action_by_hand() {

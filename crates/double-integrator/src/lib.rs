@@ -103,8 +103,8 @@ mod serde_arr;
 pub mod world;
 
 pub use benchmark::{
-    BenchmarkReport, BenchmarkSpec, InstanceResult, SuccessMapOptions, pd_action, run_continuous,
-    run_discrete,
+    BenchmarkReport, BenchmarkSpec, InstanceResult, Projection, SuccessMapOptions, pd_action,
+    run_continuous, run_discrete,
 };
 pub use dynamics::{Arc, State, checked_step, step_exact};
 pub use env::{

@@ -385,6 +385,13 @@ fn continuous_benchmark_with_scenario_4_obstacles() {
         svg.matches("<circle").count(),
         10 + usize::from(report.instances.windows(2).all(|w| w[0].goal == w[1].goal))
     );
+    let iso = report.success_map_svg(&SuccessMapOptions::titled("S4").isometric());
+    assert_eq!(
+        iso.matches(r#"class="ok""#).count() + iso.matches(r#"class="fail""#).count(),
+        10
+    );
+    // 12 edges of the workspace cube; scenario 4 has no fixed obstacles.
+    assert_eq!(iso.matches('M').count(), 12);
     // A policy that returns a malformed action is an error, not a panic.
     assert!(run_continuous(&cfg, &spec, |_| vec![0.0]).is_err());
     let fixed_goal = BenchmarkSpec::new(5, 2).with_goal(GoalSpec::Fixed {
