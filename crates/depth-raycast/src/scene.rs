@@ -360,7 +360,14 @@ impl Scene {
             hi: hi.coords,
         };
         out.extend(self.unbounded.iter().map(|&i| i as usize));
-        self.bvh
-            .traverse(|b| b.overlaps(&q), |i| out.push(i as usize));
+        let pb = &self.bvh.prim_bounds;
+        self.bvh.traverse(
+            |b| b.overlaps(&q),
+            |i| {
+                if pb[i as usize].is_some_and(|b| b.overlaps(&q)) {
+                    out.push(i as usize);
+                }
+            },
+        );
     }
 }

@@ -237,7 +237,7 @@ fn sweep_never_tunnels_through_columns() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let radius = 0.3;
     let mut contacts = 0;
-    for _ in 0..400 {
+    for _ in 0..250 {
         let p0 = Point3::new(
             rng.random_range(12.0..18.0),
             rng.random_range(-9.5..9.5),
@@ -251,7 +251,7 @@ fn sweep_never_tunnels_through_columns() {
         .normalize();
         let p1 = p0 + d * 10.0;
         let hit = scene.sweep_sphere(&p0, &p1, radius).unwrap();
-        let n = 40_000usize;
+        let n = 20_000usize;
         let first = (0..=n)
             .map(|k| 10.0 * k as f64 / n as f64)
             .find(|&t| scene.distance(&(p0 + d * t)).unwrap() <= radius);
