@@ -230,7 +230,8 @@ fn corridor_frames_agree_with_rapier() {
     let mut b = vec![0.0f32; cam.pixel_count()];
     cam.render_into(&scene, &mut a).unwrap();
     rap.render_into(&cam, &mut b).unwrap();
-    let (mut bad, mut same_prim_worst, mut false_hits) = (0usize, 0.0f64, 0usize);
+    let (mut bad, mut same_prim_worst, mut false_hits, mut missed) =
+        (0usize, 0.0f64, 0usize, 0usize);
     for i in 0..a.len() {
         let ray = cam.ray(i % w, i / w).unwrap();
         let ours = scene.cast_ray(&ray, 20.0);
@@ -269,7 +270,8 @@ fn corridor_frames_agree_with_rapier() {
     }
     eprintln!(
         "corridor frame {w}x{w}: {bad} of {} pixels differ by > 1e-4 m (all parry cylinder casts); \
-         worst same-column depth error {same_prim_worst:.4} m; {false_hits} grazing false hits",
+         worst same-column depth error {same_prim_worst:.4} m; {false_hits} grazing false hits; \
+         {missed} missed columns",
         a.len()
     );
     assert!(bad * 10 <= a.len(), "{bad} pixels differ");
@@ -319,4 +321,62 @@ fn sweeps_agree_with_rapier_shape_casts() {
     }
     eprintln!("sweep cross-check: {disagree} of {checked} sweeps differ from rapier by > 1e-3 m");
     assert!(disagree * 20 <= checked, "{disagree} of {checked}");
+}
+
+/// How parry's GJK cylinder ray cast error depends on the cylinder's length: rays aimed at random
+/// points of the surface of a 1 m diameter column, from 5-15 m away.
+#[test]
+fn parry_cylinder_error_versus_length() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut report = Vec::new();
+    for len in [1.0, 4.0, 15.0, 21.8] {
+        let c = Cylinder::new(
+            Point3::new(0.0, 0.0, -len / 2.0),
+            Point3::new(0.0, 0.0, len / 2.0),
+            0.5,
+        )
+        .unwrap();
+        let scene = Scene::from_primitives(vec![c.into()]);
+        let rap = RapierScene::from_scene(&scene);
+        let (mut worst, mut over, mut misses, mut phantom, n) =
+            (0.0f64, 0usize, 0usize, 0usize, 3000);
+        for _ in 0..n {
+            let a = rng.random_range(0.0..std::f64::consts::TAU);
+            let z = rng.random_range(-0.45..0.45) * len;
+            // Two thirds aimed inside the column, one third grazing its side within +-1%.
+            let k = if rng.random_range(0..3) == 0 {
+                rng.random_range(0.99..1.01)
+            } else {
+                0.999
+            };
+            let target = Point3::new(0.5 * k * a.cos(), 0.5 * k * a.sin(), z);
+            let b = rng.random_range(0.0..std::f64::consts::TAU);
+            let o = Point3::new(0.0, 0.0, z)
+                + Vector3::new(b.cos(), b.sin(), rng.random_range(-0.5..0.5))
+                    * rng.random_range(5.0..15.0);
+            let d = target - o;
+            let ours = scene.cast_ray(&Ray::new(o, d).unwrap(), 40.0).map(|h| h.t);
+            let cf = cylinder_closed_form(&c, &o, &d.normalize());
+            assert_eq!(ours.is_some(), cf.is_some());
+            if let (Some(a), Some(b)) = (ours, cf) {
+                assert!((a - b).abs() < 1e-9);
+            }
+            match (ours, rap.cast_ray(&o, &d, 40.0)) {
+                (Some(a), Some((t, _))) => {
+                    worst = worst.max((a - t).abs());
+                    if (a - t).abs() > TOL {
+                        over += 1;
+                    }
+                }
+                (Some(_), None) => misses += 1,
+                (None, Some(_)) => phantom += 1,
+                (None, None) => {}
+            }
+        }
+        report.push(format!(
+            "len {len} m: worst |dt| {worst:.2e} m, {over}/{n} above 1e-4 m, {misses} missed, \
+             {phantom} phantom hits"
+        ));
+    }
+    eprintln!("parry cylinder ray casts: {}", report.join("; "));
 }
