@@ -266,6 +266,9 @@ fn corridor_frames_agree_with_rapier() {
                 "rapier false hit {miss} m off the surface"
             );
             false_hits += 1;
+        } else {
+            // Rapier passed by the column we hit: a missed hit.
+            missed += 1;
         }
     }
     eprintln!(
