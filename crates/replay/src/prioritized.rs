@@ -157,7 +157,6 @@ impl PerIndex {
             &mut batch.scratch[start..end],
             &mut batch.indices[start..end],
         )?;
-        s.prefetch(&batch.indices[start..end]);
         // The smallest priority the weights are normalized by: over the buffer (from the
         // min tree) or over this batch. The max weight (N·P_min)^-β belongs to it, and
         // w_i / max_j w_j = (N·P(i))^-β / (N·P_min)^-β = (p_min / p_i)^β, computed as a
@@ -170,8 +169,8 @@ impl PerIndex {
                 p_norm = p;
             }
         }
+        s.gather_rows(batch, start, end, nstep, part);
         for row in start..end {
-            s.gather_row(batch.indices[row], row, batch, nstep, part);
             batch.weights[row] = (p_norm / batch.scratch[row]).powf(beta) as f32;
         }
         Ok(())

@@ -126,6 +126,17 @@ pub(crate) fn prefetch_line(p: *const u8) {
     let _ = p;
 }
 
+/// Prefetches every cache line of a slice.
+#[inline]
+fn prefetch_slice(col: &[f32]) {
+    for line in col.chunks(16) {
+        prefetch_line(line.as_ptr().cast());
+    }
+    if let Some(last) = col.last() {
+        prefetch_line(std::ptr::from_ref(last).cast());
+    }
+}
+
 fn reserve<T>(n: usize) -> Result<Vec<T>, ReplayError> {
     let mut v = Vec::new();
     v.try_reserve_exact(n)
@@ -332,53 +343,60 @@ impl Storage {
         (b.stamp == a.stamp.wrapping_add(1) && b.episode == a.episode).then_some(n)
     }
 
-    /// Copies `slot` into batch row `row` with the n-step target of `nstep`.
-    #[inline]
-    pub(crate) fn gather_row(
+    /// Fills batch rows `start..end` from the slots already in `batch.indices`, with the
+    /// n-step targets of `nstep`. Three passes, so that the cache misses of all rows
+    /// overlap: prefetch the rows, compute the targets (which fixes the bootstrap rows),
+    /// prefetch the bootstrap rows if they differ, then copy.
+    pub(crate) fn gather_rows(
         &self,
-        slot: usize,
-        row: usize,
         batch: &mut Batch,
+        start: usize,
+        end: usize,
         nstep: &NStep,
         part: Part,
     ) {
         let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
-        let tg = nstep.target_unchecked(self, slot);
-        batch.obs[row * od..(row + 1) * od].copy_from_slice(&self.obs[slot * od..(slot + 1) * od]);
-        batch.actions[row * ad..(row + 1) * ad]
-            .copy_from_slice(&self.actions[slot * ad..(slot + 1) * ad]);
-        batch.next_obs[row * od..(row + 1) * od]
-            .copy_from_slice(&self.next_obs[tg.last * od..(tg.last + 1) * od]);
-        batch.rewards[row] = tg.reward;
-        batch.terminated[row] = if tg.terminated { 1.0 } else { 0.0 };
-        batch.discounts[row] = tg.discount;
-        batch.n_steps[row] = tg.n;
-        batch.indices[row] = slot;
-        batch.stamps[row] = self.meta[slot].stamp;
-        batch.parts[row] = part;
+        let one_step = nstep.n_max == 1;
+        for &slot in &batch.indices[start..end] {
+            self.prefetch_row(slot, one_step);
+        }
+        for row in start..end {
+            let slot = batch.indices[row];
+            let tg = nstep.target_unchecked(self, slot);
+            batch.rewards[row] = tg.reward;
+            batch.terminated[row] = if tg.terminated { 1.0 } else { 0.0 };
+            batch.discounts[row] = tg.discount;
+            batch.n_steps[row] = tg.n;
+            batch.lasts[row] = tg.last;
+            batch.stamps[row] = self.meta[slot].stamp;
+            batch.parts[row] = part;
+        }
+        if !one_step {
+            for &last in &batch.lasts[start..end] {
+                prefetch_slice(&self.next_obs[last * od..(last + 1) * od]);
+            }
+        }
+        for row in start..end {
+            let (slot, last) = (batch.indices[row], batch.lasts[row]);
+            batch.obs[row * od..(row + 1) * od]
+                .copy_from_slice(&self.obs[slot * od..(slot + 1) * od]);
+            batch.actions[row * ad..(row + 1) * ad]
+                .copy_from_slice(&self.actions[slot * ad..(slot + 1) * ad]);
+            batch.next_obs[row * od..(row + 1) * od]
+                .copy_from_slice(&self.next_obs[last * od..(last + 1) * od]);
+        }
     }
 
-    /// Hints the CPU to fetch the rows of `slots`, so that the cache misses of a whole
-    /// batch overlap instead of being paid one after another.
+    /// Hints the CPU to fetch the row of `slot` (its `next_obs` too if `next`).
     #[inline]
-    pub(crate) fn prefetch(&self, slots: &[usize]) {
+    fn prefetch_row(&self, slot: usize, next: bool) {
         let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
-        for &s in slots {
-            if s >= self.len {
-                continue;
-            }
-            for col in [
-                &self.obs[s * od..(s + 1) * od],
-                &self.next_obs[s * od..(s + 1) * od],
-            ] {
-                for line in col.chunks(16) {
-                    prefetch_line(line.as_ptr().cast());
-                }
-                prefetch_line(col[od - 1..].as_ptr().cast());
-            }
-            prefetch_line(self.actions[s * ad..].as_ptr().cast());
-            prefetch_line(std::ptr::from_ref(&self.meta[s]).cast());
+        prefetch_slice(&self.obs[slot * od..(slot + 1) * od]);
+        if next {
+            prefetch_slice(&self.next_obs[slot * od..(slot + 1) * od]);
         }
+        prefetch_line(self.actions[slot * ad..].as_ptr().cast());
+        prefetch_line(std::ptr::from_ref(&self.meta[slot]).cast());
     }
 
     pub(crate) fn check_batch(&self, batch: &Batch) -> Result<(), ReplayError> {
@@ -426,6 +444,8 @@ pub struct Batch {
     pub(crate) weights: Vec<f32>,
     pub(crate) n_steps: Vec<u32>,
     pub(crate) indices: Vec<usize>,
+    /// Per-row slot whose `next_obs` is the bootstrap observation.
+    pub(crate) lasts: Vec<usize>,
     pub(crate) stamps: Vec<u64>,
     pub(crate) parts: Vec<Part>,
     /// Per-row scratch for batched tree searches.
@@ -448,6 +468,7 @@ impl Batch {
             weights: vec![1.0; size],
             n_steps: vec![0; size],
             indices: vec![0; size],
+            lasts: vec![0; size],
             stamps: vec![0; size],
             parts: vec![Part::Main; size],
             scratch: vec![0.0; size],

@@ -105,7 +105,12 @@ impl<O: Op> KTree<O> {
         self.levels[0][g].0[i % K] = v;
         for l in 1..self.levels.len() {
             let c = O::combine(&self.levels[l - 1][g].0);
-            self.levels[l][g / K].0[g % K] = c;
+            let parent = &mut self.levels[l][g / K].0[g % K];
+            if *parent == c {
+                // Every ancestor is a function of this unchanged value: nothing above moves.
+                return;
+            }
+            *parent = c;
             g /= K;
         }
         self.top = O::combine(&self.levels[self.levels.len() - 1][0].0);

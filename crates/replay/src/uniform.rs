@@ -45,11 +45,8 @@ pub(crate) fn sample_uniform_rows<R: Rng + ?Sized>(
             };
         }
     }
-    s.prefetch(&batch.indices[start..end]);
-    for row in start..end {
-        s.gather_row(batch.indices[row], row, batch, nstep, part);
-        batch.weights[row] = 1.0;
-    }
+    s.gather_rows(batch, start, end, nstep, part);
+    batch.weights[start..end].fill(1.0);
     Ok(())
 }
 
