@@ -99,7 +99,8 @@ pub fn checked_step<const D: usize>(
     Ok(next)
 }
 
-/// The path of one step: `p(t) = p0 + v0·t + ½·a·t²` for `t ∈ [0, dt]`.
+/// The path of one step: `p(t) = p0 + v0·t + ½·a·t²` for `t ∈ [0, dt]` (for a
+/// negative `dt`, the swept checks cover `[dt, 0]`, the same parabola back in time).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Arc<const D: usize> {
     /// Position at the start of the step.
