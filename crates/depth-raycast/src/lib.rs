@@ -60,12 +60,16 @@
 //!
 //! ## Cross-check against rapier (parry) and what it showed
 //!
-//! The tests cast the same random scenes through both backends and compare every hit to a
-//! tolerance of 1e-4 m (rapier is `f32`, so its own rounding is about 1e-6 relative). Balls,
-//! cuboids, capsules and half-spaces agree. Parry casts rays on cylinders with a GJK-based
-//! support-map routine rather than a closed form; see `tests/rapier_crosscheck.rs` and the
-//! crate README for the measured disagreement rate and the cases where it differs, each of which
-//! is checked against an independent closed-form computation.
+//! The tests cast the same scenes through both backends. They compare every hit to 1e-4 m
+//! (rapier is `f32`). Balls, cuboids, capsules and half-spaces agree everywhere. Parry casts rays
+//! on cylinders with a GJK support-map routine, and that routine is not exact. Its depth error
+//! grows with the column's length: up to 2.4 mm for a 1 m long, 1 m diameter column, and 2.9 cm
+//! for a 21.8 m thesis column (about a third of rays off by more than 1e-4 m). On grazing rays it
+//! reports phantom hits, up to about 1.5 mm off the surface. It never missed a real hit in these
+//! tests. At every disagreement the tests check the analytic answer against an independently
+//! written closed form. The crate README has the table.
+//!
+//! Swept spheres agree with rapier's shape casts within 1e-3 m.
 
 #![warn(missing_docs)]
 
