@@ -400,3 +400,74 @@ fn continuous_benchmark_with_scenario_4_obstacles() {
     let report = run_discrete(&Scenario::S2.config::<3>().unwrap(), &fixed_goal, |_| 4).unwrap();
     assert!(report.instances.iter().all(|i| i.goal == [5.0, 5.0, 9.0]));
 }
+
+mod eq3_property {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(96))]
+
+        /// In scenario 3 (3-D), from arbitrary valid states, every action's reward equals
+        /// eq. 3 evaluated independently: the closed-form next state, validity by dense
+        /// sampling of the step's path against the workspace, the four boxes and the speed
+        /// bound, and the distance to the goal centre. Ambiguous (grazing) steps are skipped.
+        #[test]
+        fn rewards_equal_eq3(
+            p in prop::collection::vec(0.0f64..10.0, 3),
+            v in prop::collection::vec(-2.0f64..2.0, 3),
+            g in prop::collection::vec(0.5f64..9.5, 3),
+            action in 0usize..6,
+        ) {
+            let (p, v, g) = ([p[0], p[1], p[2]], [v[0], v[1], v[2]], [g[0], g[1], g[2]]);
+            let mut cfg: KinoConfig<3> = Scenario::S3.config().unwrap();
+            let boxes: Vec<Aabb<3>> = cfg.obstacles.iter().map(|o| match o {
+                Obstacle::Box(b) => *b,
+                _ => unreachable!("scenario 3 has boxes"),
+            }).collect();
+            prop_assume!(boxes.iter().all(|b| b.distance(&p) > 0.0 && b.distance(&g) > 0.5));
+            cfg.start = StartSpec::Fixed { state: State::new(p, v) };
+            cfg.goal = GoalSpec::Fixed { center: g };
+            let mut env = KinoEnv3::new(cfg).unwrap();
+            env.reset(Some(0)).unwrap();
+            let step = env.step(&action).unwrap();
+
+            let mut a = [0.0; 3];
+            a[action / 2] = if action % 2 == 0 { 1.0 } else { -1.0 };
+            let dt = 0.1;
+            let at = |t: f64| -> [f64; 3] {
+                let mut q = [0.0; 3];
+                for i in 0..3 {
+                    q[i] = p[i] + v[i] * t + 0.5 * a[i] * t * t;
+                }
+                q
+            };
+            let n = 2000;
+            let (mut outside, mut inside_box, mut margin) = (false, false, f64::INFINITY);
+            for k in 0..=n {
+                let q = at(dt * k as f64 / n as f64);
+                for i in 0..3 {
+                    outside |= q[i] < 0.0 || q[i] > 10.0;
+                    margin = margin.min(q[i].abs().min((10.0 - q[i]).abs()));
+                }
+                for b in &boxes {
+                    inside_box |= b.contains(&q);
+                    margin = margin.min(b.distance(&q));
+                }
+            }
+            let v1: Vec<f64> = (0..3).map(|i| v[i] + a[i] * dt).collect();
+            let too_fast = v1.iter().any(|x| x.abs() > 2.0 + 1e-9);
+            let step_len = (3.0f64.sqrt() * 2.0 + 1.0 * dt) * 0.5 * dt / n as f64;
+            let q1 = at(dt);
+            let d = ((q1[0] - g[0]).powi(2) + (q1[1] - g[1]).powi(2) + (q1[2] - g[2]).powi(2)).sqrt();
+            if outside || inside_box || too_fast {
+                prop_assert_eq!(step.reward, -1000.0);
+                prop_assert!(step.terminated);
+            } else if margin > step_len + 1e-6 {
+                let expected = if d <= 0.5 { 1000.0 } else { -d };
+                prop_assert!((step.reward - expected).abs() < 1e-9, "{} vs {}", step.reward, expected);
+                prop_assert_eq!(step.terminated, d <= 0.5);
+            }
+        }
+    }
+}
