@@ -136,8 +136,56 @@ impl Bvh {
         }
     }
 
-    /// Visits every primitive whose node boxes pass `accept` (depth first). `visit` returns the
-    /// current pruning value is not needed here: the closure decides everything.
+    /// Front-to-back traversal for a ray: `entry(bounds, best)` gives a node's entry distance
+    /// (`INFINITY` to prune), `visit(prim)` tests a primitive and returns the best distance so far.
+    #[inline]
+    pub(crate) fn traverse_ordered(
+        &self,
+        mut best: f64,
+        entry: impl Fn(&Bounds, f64) -> f64,
+        mut visit: impl FnMut(u32) -> f64,
+    ) {
+        if self.nodes.is_empty() || entry(&self.nodes[0].bounds, best) > best {
+            return;
+        }
+        // (node, entry distance) pairs.
+        let mut stack = [(0u32, 0.0f64); STACK];
+        let mut sp = 1usize;
+        while sp > 0 {
+            sp -= 1;
+            let (ni, t_in) = stack[sp];
+            if t_in > best {
+                continue;
+            }
+            let node = &self.nodes[ni as usize];
+            if node.count > 0 {
+                let s = node.index as usize;
+                for &p in &self.order[s..s + node.count as usize] {
+                    best = visit(p);
+                }
+            } else if sp + 2 <= STACK {
+                let (l, r) = (ni + 1, node.index);
+                let tl = entry(&self.nodes[l as usize].bounds, best);
+                let tr = entry(&self.nodes[r as usize].bounds, best);
+                // Push the farther child first so the nearer one is tested first.
+                let (near, far) = if tl <= tr {
+                    ((l, tl), (r, tr))
+                } else {
+                    ((r, tr), (l, tl))
+                };
+                if far.1 <= best {
+                    stack[sp] = far;
+                    sp += 1;
+                }
+                if near.1 <= best {
+                    stack[sp] = near;
+                    sp += 1;
+                }
+            }
+        }
+    }
+
+    /// Visits every primitive whose node boxes pass `accept` (depth first).
     #[inline]
     pub(crate) fn traverse(
         &self,

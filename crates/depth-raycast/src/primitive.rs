@@ -658,6 +658,40 @@ impl Primitive {
         }
     }
 
+    /// The same primitive moved by `offset` (for moving obstacles: `scene.set(i, p.translated(v))`).
+    /// Returns an error if the moved primitive leaves the +-1e9 m coordinate range.
+    pub fn translated(&self, offset: &Vector3<f64>) -> Result<Primitive, RaycastError> {
+        check_vec("translation", offset)?;
+        let mv = |p: &Point3<f64>| -> Result<Point3<f64>, RaycastError> {
+            let q = p + offset;
+            check_point("translated point", &q)?;
+            Ok(q)
+        };
+        Ok(match self {
+            Primitive::Plane(p) => {
+                let q = mv(&Point3::from(p.normal.into_inner() * p.offset))?;
+                Primitive::Plane(Plane::new(q, p.normal.into_inner())?)
+            }
+            Primitive::Aabb(b) => Primitive::Aabb(Aabb::new(mv(&b.min)?, mv(&b.max)?)?),
+            Primitive::Obb(b) => Primitive::Obb(Obb {
+                center: mv(&b.center)?,
+                ..*b
+            }),
+            Primitive::Sphere(s) => Primitive::Sphere(Sphere {
+                center: mv(&s.center)?,
+                ..*s
+            }),
+            Primitive::Cylinder(c) => Primitive::Cylinder(Cylinder(Axis {
+                center: mv(&c.0.center)?,
+                ..c.0
+            })),
+            Primitive::Capsule(c) => Primitive::Capsule(Capsule(Axis {
+                center: mv(&c.0.center)?,
+                ..c.0
+            })),
+        })
+    }
+
     /// Distance along the ray `origin + t * dir` (`dir` need not be unit; it is normalized) to
     /// the first point of the solid, if it is within `max_t` (a distance in metres).
     /// Returns `None` for a zero or non-finite direction.

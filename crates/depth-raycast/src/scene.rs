@@ -162,24 +162,28 @@ impl Scene {
     pub fn cast_ray_t(&self, ray: &Ray, max_t: f64) -> Option<(f64, usize)> {
         let d = ray.dir.into_inner();
         let inv = ray.inv_dir();
-        let best = Cell::new(if max_t.is_nan() { 0.0 } else { max_t });
+        let mut best = if max_t.is_nan() { 0.0 } else { max_t };
         let mut best_i = usize::MAX;
-        let mut test = |i: u32| {
+        let test = |i: u32, best: &mut f64, best_i: &mut usize| {
             let t = self.prims[i as usize].prepare(&ray.origin).eval(&d, &inv);
-            if t < best.get() || (t == best.get() && best_i == usize::MAX) {
-                best.set(t);
-                best_i = i as usize;
+            if t < *best || (t == *best && *best_i == usize::MAX) {
+                *best = t;
+                *best_i = i as usize;
             }
         };
         for &i in &self.unbounded {
-            test(i);
+            test(i, &mut best, &mut best_i);
         }
         let margin = crate::bvh::PAD_REL * ray.origin.coords.amax();
-        self.bvh.traverse(
-            |b| b.ray_entry(&ray.origin, &inv, best.get(), margin) <= best.get(),
-            &mut test,
+        self.bvh.traverse_ordered(
+            best,
+            |b, limit| b.ray_entry(&ray.origin, &inv, limit, margin),
+            |i| {
+                test(i, &mut best, &mut best_i);
+                best
+            },
         );
-        (best_i != usize::MAX).then(|| (best.get(), best_i))
+        (best_i != usize::MAX).then_some((best, best_i))
     }
 
     /// The first hit within `max_t` along the ray, using the broad phase.

@@ -276,3 +276,45 @@ fn pgm_round_trip() {
     image::write_png(std::fs::File::create(&path).unwrap(), 4, 3, &depth, 1.0).unwrap();
     assert!(std::fs::metadata(&path).unwrap().len() > 40);
 }
+
+#[test]
+fn translated_primitives_move_rigidly() {
+    let v = Vector3::new(0.5, -2.0, 1.25);
+    let prims: Vec<Primitive> = vec![
+        Plane::new(Point3::new(1.0, 2.0, 3.0), Vector3::new(1.0, 1.0, 0.0))
+            .unwrap()
+            .into(),
+        Aabb::new(Point3::new(-1.0, -1.0, -1.0), Point3::new(1.0, 2.0, 1.0))
+            .unwrap()
+            .into(),
+        Sphere::new(Point3::new(3.0, 0.0, 0.0), 1.0).unwrap().into(),
+        kestrel_raycast::Cylinder::new(Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 1.0, 3.0), 0.5)
+            .unwrap()
+            .into(),
+        kestrel_raycast::Capsule::new(Point3::new(0.0, 0.0, 0.0), Point3::new(1.0, 1.0, 3.0), 0.5)
+            .unwrap()
+            .into(),
+        kestrel_raycast::Obb::new(
+            Point3::new(2.0, 1.0, 0.0),
+            Vector3::new(1.0, 0.5, 0.25),
+            nalgebra::UnitQuaternion::from_euler_angles(0.3, 0.2, 0.1),
+        )
+        .unwrap()
+        .into(),
+    ];
+    for p in prims {
+        let q = p.translated(&v).unwrap();
+        for k in 0..50 {
+            let a = f64::from(k);
+            let x = Point3::new(
+                (a * 0.37).sin() * 4.0,
+                (a * 0.91).cos() * 4.0,
+                (a * 0.13).sin() * 4.0,
+            );
+            assert!((p.distance(&x) - q.distance(&(x + v))).abs() < 1e-9);
+            assert_eq!(p.contains(&x), q.contains(&(x + v)));
+        }
+    }
+    let s: Primitive = Sphere::new(Point3::origin(), 1.0).unwrap().into();
+    assert!(s.translated(&Vector3::new(2e9, 0.0, 0.0)).is_err());
+}
