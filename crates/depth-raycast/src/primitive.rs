@@ -425,18 +425,35 @@ impl PreparedAxis {
         let exit = if aa > 0.0 { (sq - bb) / aa } else { NO_HIT };
         (da, entry, exit)
     }
-    /// Entry time of the finite cylinder (side and caps).
+    /// Entry time of the finite cylinder (side and caps): the later of the infinite cylinder's
+    /// and the cap slab's entries, if it precedes both exits. The infinite cylinder's exit
+    /// `q / aa` is compared as `entry * aa <= q`, which saves a division.
     #[inline(always)]
     fn cylinder(&self, d: &Vector3<f64>) -> f64 {
-        let (da, ci, co) = self.infinite(d);
+        let da = d.dot(&self.a);
+        let dp = d - self.a * da;
+        let aa = dp.dot(&dp);
+        let bb = dp.dot(&self.ocp);
+        let disc = bb * bb - aa * self.cc;
+        let q = disc.sqrt() - bb;
+        let ci = if self.cc <= 0.0 {
+            0.0
+        } else if bb < 0.0 && disc >= 0.0 {
+            self.cc / q
+        } else {
+            NO_HIT
+        };
         let inv = 1.0 / da;
         let t1 = (-self.h - self.oa) * inv;
         let t2 = (self.h - self.oa) * inv;
         let si = t1.min(t2);
         let so = t1.max(t2);
         let entry = ci.max(si).max(0.0);
-        let exit = co.min(so);
-        if entry <= exit { entry } else { NO_HIT }
+        if entry <= so && entry * aa <= q {
+            entry
+        } else {
+            NO_HIT
+        }
     }
     /// Entry time through the side only, if the axial coordinate there is within the segment.
     #[inline(always)]
