@@ -8,6 +8,8 @@
 //! |---|---|---|
 //! | kestrel-core | [`core`] | `Env`, spaces, wrappers, vector envs, `check_env`, seeding, stats, harness |
 //! | kestrel-classic | [`classic`] | Pendulum-v1, CartPole-v1, MountainCarContinuous-v0 (gymnasium-exact) |
+//! | kestrel-quad | [`quad`] | 6-DOF quadrotor, RK4, cascaded PID, quad-target and Crazyflie hover tasks |
+//! | kestrel-di | [`di`] | 2-D/3-D double integrator, the four kinodynamic scenarios |
 //!
 //! ```
 //! use kestrel::registry;
@@ -21,5 +23,7 @@
 
 pub use kestrel_classic as classic;
 pub use kestrel_core as core;
+pub use kestrel_di as di;
+pub use kestrel_quad as quad;
 
 pub mod registry;

@@ -66,7 +66,7 @@ fn list() -> CliResult {
         "env", "observation", "action"
     );
     for entry in envs() {
-        let env = (entry.make)()?;
+        let env = (entry.make)(entry.name)?;
         println!(
             "{:<26} {:<34} {:<26} {}",
             entry.name,

@@ -137,8 +137,8 @@ pub struct EnvEntry {
     pub name: &'static str,
     /// One line about the env.
     pub description: &'static str,
-    /// Builds a fresh env.
-    pub make: fn() -> Result<AnyEnv, EnvError>,
+    /// Builds a fresh env; receives the entry's name.
+    pub make: fn(&str) -> Result<AnyEnv, EnvError>,
 }
 
 /// An error looking up an env.
@@ -181,23 +181,54 @@ where
 
 /// Every registered env, in display order.
 pub fn envs() -> Vec<EnvEntry> {
-    vec![
+    let mut all = vec![
         EnvEntry {
             name: "pendulum",
             description: "Pendulum-v1 (gymnasium-exact), 200 steps",
-            make: || Ok(continuous(kestrel_classic::make_pendulum())),
+            make: |_| Ok(continuous(kestrel_classic::make_pendulum())),
         },
         EnvEntry {
             name: "cartpole",
             description: "CartPole-v1 (gymnasium-exact), 500 steps",
-            make: || Ok(discrete(kestrel_classic::make_cartpole())),
+            make: |_| Ok(discrete(kestrel_classic::make_cartpole())),
         },
         EnvEntry {
             name: "mountain-car-continuous",
             description: "MountainCarContinuous-v0 (gymnasium-exact), 999 steps",
-            make: || Ok(continuous(kestrel_classic::make_mountain_car_continuous())),
+            make: |_| Ok(continuous(kestrel_classic::make_mountain_car_continuous())),
         },
-    ]
+        EnvEntry {
+            name: "quad-target",
+            description: "quadrotor target reaching, PAPERS.md §2: 36-D obs, 4 rotor speeds, 15 s",
+            make: |_| Ok(continuous(kestrel_quad::QuadTargetEnv::paper())),
+        },
+        EnvEntry {
+            name: "quad-hover-crazyflie",
+            description: "Crazyflie 2.x hover and position task, normalized RPM actions",
+            make: |_| Ok(continuous(kestrel_quad::CrazyflieHoverEnv::standard())),
+        },
+    ];
+    for (name, description) in kestrel_di::registry::ENV_DESCRIPTIONS {
+        let make: fn(&str) -> Result<AnyEnv, EnvError> = if name.ends_with("-cont") {
+            |n| {
+                kestrel_di::registry::make_continuous(n)
+                    .map(AnyEnv::Continuous)
+                    .map_err(EnvError::from)
+            }
+        } else {
+            |n| {
+                kestrel_di::registry::make_discrete(n)
+                    .map(AnyEnv::Discrete)
+                    .map_err(EnvError::from)
+            }
+        };
+        all.push(EnvEntry {
+            name,
+            description,
+            make,
+        });
+    }
+    all
 }
 
 /// Builds the env registered as `name`.
@@ -210,7 +241,7 @@ pub fn make_env(name: &str) -> Result<AnyEnv, RegistryError> {
             name: name.to_string(),
             known: all.iter().map(|e| e.name).collect::<Vec<_>>().join(", "),
         })?;
-    (entry.make)().map_err(|source| RegistryError::Build {
+    (entry.make)(entry.name).map_err(|source| RegistryError::Build {
         name: name.to_string(),
         source,
     })
