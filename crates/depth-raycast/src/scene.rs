@@ -91,7 +91,9 @@ impl Scene {
         s
     }
 
-    fn rebuild(&mut self) {
+    /// Rebuilds the BVH from scratch. [`Scene::set`] only refits the boxes, so after many large
+    /// moves a rebuild restores traversal speed (results are the same either way).
+    pub fn rebuild(&mut self) {
         self.unbounded = (0..self.prims.len() as u32)
             .filter(|&i| self.prims[i as usize].bounds().is_none())
             .collect();
