@@ -97,7 +97,7 @@ impl Td3 {
             c.backward_params(&loss::mse(&q, &y)?.grad)?;
         }
         self.critic_opt.step(&mut self.critics)?;
-        if it % 2 == 0 {
+        if it.is_multiple_of(2) {
             // Actor step: maximize Q1(s, π(s)); dQ/da through the critic's input gradient.
             let pi = self.actor.forward(&b.s)?;
             let q = self.critics[0].forward(&Tensor::concat_cols(&[&b.s, &pi])?)?;

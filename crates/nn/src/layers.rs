@@ -822,10 +822,9 @@ impl ActivationLayer {
         match self.kind {
             // ReLU: x > 0 exactly when y > 0; Tanh and Sigmoid need only y.
             Activation::Relu => {
+                // Branch-free select (vectorizes; random signs would defeat a branch).
                 for (d, &yv) in dx.data_mut().iter_mut().zip(y) {
-                    if yv <= 0.0 {
-                        *d = 0.0;
-                    }
+                    *d = if yv > 0.0 { *d } else { 0.0 };
                 }
             }
             Activation::LeakyRelu(_) => {

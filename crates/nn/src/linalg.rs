@@ -112,16 +112,130 @@ pub(crate) fn matvec(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) 
     matvec_body::<false>(w, x, bias, y);
 }
 
+/// `y[o] = bias[o] + w[o, :] · x` for rows `o` in `rows`; 4 rows share each load of `x`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
 fn matvec_avx512(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
-    matvec_body::<true>(w, x, bias, y);
+    use std::arch::x86_64::{
+        __m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_reduce_add_ps, _mm512_setzero_ps,
+    };
+    let n = x.len();
+    let rows = y.len();
+    let body = n / 16 * 16;
+    let xp = x.as_ptr();
+    let wp = w.as_ptr();
+    let tail = |o: usize, s: f32| -> f32 {
+        let mut s = s;
+        for i in body..n {
+            s = w[o * n + i].mul_add(x[i], s);
+        }
+        s + bias.map_or(0.0, |b| b[o])
+    };
+    let mut o = 0;
+    while o + 4 <= rows {
+        let mut acc: [__m512; 4] = [_mm512_setzero_ps(); 4];
+        let mut i = 0;
+        while i < body {
+            // SAFETY: i + 16 <= body <= n, and row o + r < rows, so every load is in bounds
+            // of x (len n) and w (len rows * n).
+            unsafe {
+                let xv = _mm512_loadu_ps(xp.add(i));
+                for (r, a) in acc.iter_mut().enumerate() {
+                    *a = _mm512_fmadd_ps(_mm512_loadu_ps(wp.add((o + r) * n + i)), xv, *a);
+                }
+            }
+            i += 16;
+        }
+        for (r, a) in acc.iter().enumerate() {
+            y[o + r] = tail(o + r, _mm512_reduce_add_ps(*a));
+        }
+        o += 4;
+    }
+    while o < rows {
+        let mut a = _mm512_setzero_ps();
+        let mut i = 0;
+        while i < body {
+            // SAFETY: as above.
+            unsafe {
+                a = _mm512_fmadd_ps(
+                    _mm512_loadu_ps(wp.add(o * n + i)),
+                    _mm512_loadu_ps(xp.add(i)),
+                    a,
+                );
+            }
+            i += 16;
+        }
+        y[o] = tail(o, _mm512_reduce_add_ps(a));
+        o += 1;
+    }
 }
 
+/// AVX2 + FMA version of [`matvec_avx512`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn matvec_avx2(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
-    matvec_body::<true>(w, x, bias, y);
+    use std::arch::x86_64::{
+        __m256, _mm_add_ps, _mm_add_ss, _mm_cvtss_f32, _mm_movehdup_ps, _mm_movehl_ps,
+        _mm256_castps256_ps128, _mm256_extractf128_ps, _mm256_fmadd_ps, _mm256_loadu_ps,
+        _mm256_setzero_ps,
+    };
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn hsum(v: __m256) -> f32 {
+        let lo = _mm256_castps256_ps128(v);
+        let hi = _mm256_extractf128_ps::<1>(v);
+        let s = _mm_add_ps(lo, hi);
+        let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+        _mm_cvtss_f32(_mm_add_ss(s, _mm_movehdup_ps(s)))
+    }
+    let n = x.len();
+    let rows = y.len();
+    let body = n / 8 * 8;
+    let xp = x.as_ptr();
+    let wp = w.as_ptr();
+    let tail = |o: usize, s: f32| -> f32 {
+        let mut s = s;
+        for i in body..n {
+            s = w[o * n + i].mul_add(x[i], s);
+        }
+        s + bias.map_or(0.0, |b| b[o])
+    };
+    let mut o = 0;
+    while o + 4 <= rows {
+        let mut acc: [__m256; 4] = [_mm256_setzero_ps(); 4];
+        let mut i = 0;
+        while i < body {
+            // SAFETY: i + 8 <= body <= n and o + r < rows: all loads in bounds.
+            unsafe {
+                let xv = _mm256_loadu_ps(xp.add(i));
+                for (r, a) in acc.iter_mut().enumerate() {
+                    *a = _mm256_fmadd_ps(_mm256_loadu_ps(wp.add((o + r) * n + i)), xv, *a);
+                }
+            }
+            i += 8;
+        }
+        for (r, a) in acc.iter().enumerate() {
+            y[o + r] = tail(o + r, hsum(*a));
+        }
+        o += 4;
+    }
+    while o < rows {
+        let mut a = _mm256_setzero_ps();
+        let mut i = 0;
+        while i < body {
+            // SAFETY: as above.
+            unsafe {
+                a = _mm256_fmadd_ps(
+                    _mm256_loadu_ps(wp.add(o * n + i)),
+                    _mm256_loadu_ps(xp.add(i)),
+                    a,
+                );
+            }
+            i += 8;
+        }
+        y[o] = tail(o, hsum(a));
+        o += 1;
+    }
 }
 
 const LANES: usize = 16;
