@@ -173,9 +173,7 @@ impl Camera {
         orientation: UnitQuaternion<f64>,
     ) -> Result<(), RaycastError> {
         crate::primitive::check_point("camera position", &position)?;
-        finite("camera orientation", orientation.coords.as_slice())?;
-        let q = UnitQuaternion::new_normalize(orientation.into_inner());
-        finite("camera orientation", q.coords.as_slice())?;
+        let q = crate::primitive::unit_quaternion("camera orientation", &orientation)?;
         self.position = position;
         self.orientation = q;
         self.rot = *q.to_rotation_matrix().matrix();

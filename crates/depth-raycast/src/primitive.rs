@@ -60,6 +60,21 @@ pub(crate) fn unit(
     Ok(Unit::new_unchecked(v / length))
 }
 
+/// Renormalizes a quaternion, rejecting non-finite or (near) zero ones.
+pub(crate) fn unit_quaternion(
+    what: &'static str,
+    q: &UnitQuaternion<f64>,
+) -> Result<UnitQuaternion<f64>, RaycastError> {
+    finite(what, q.coords.as_slice())?;
+    let length = q.coords.norm();
+    if length.is_nan() || length <= 1e-12 || !length.is_finite() {
+        return Err(RaycastError::ZeroVector { what, length });
+    }
+    Ok(UnitQuaternion::new_unchecked(nalgebra::Quaternion::from(
+        q.coords / length,
+    )))
+}
+
 /// A solid half-space `{x : n·x <= offset}` bounded by a plane with outward unit normal `n`.
 /// Use it for floors, ceilings and walls: the camera sits on the open side.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -160,9 +175,7 @@ impl Obb {
         for &h in half.iter() {
             check_len("box half extent", h)?;
         }
-        finite("box rotation", rotation.coords.as_slice())?;
-        let rotation = UnitQuaternion::new_normalize(rotation.into_inner());
-        finite("box rotation", rotation.coords.as_slice())?;
+        let rotation = unit_quaternion("box rotation", &rotation)?;
         Ok(Self {
             center,
             half,

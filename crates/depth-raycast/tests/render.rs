@@ -277,4 +277,12 @@ fn bad_buffer_and_camera_are_errors() {
             .is_err()
     );
     assert!(Ray::new(Point3::origin(), Vector3::zeros()).is_err());
+    // A zero quaternion is not a rotation (found by the fuzz target).
+    let zero = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(0.0, 0.0, 0.0, 0.0));
+    assert!(cam.set_pose(Point3::origin(), zero).is_err());
+    assert!(Obb::new(Point3::origin(), Vector3::repeat(1.0), zero).is_err());
+    // An unnormalized one is renormalized.
+    let big = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(2.0, 0.0, 0.0, 0.0));
+    cam.set_pose(Point3::origin(), big).unwrap();
+    assert!((cam.orientation().into_inner().norm() - 1.0).abs() < 1e-15);
 }
