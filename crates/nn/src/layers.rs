@@ -296,6 +296,11 @@ fn im2col(x: &[f32], g: ConvGeom, cols: &mut [f32]) {
                     let src = &plane[iy as usize * g.w..(iy as usize + 1) * g.w];
                     if g.s == 1 && g.p == 0 {
                         d.copy_from_slice(&src[j..j + g.ow]);
+                    } else if g.p == 0 {
+                        // No padding: every tap is inside the image, no bounds tests.
+                        for (v, &a) in d.iter_mut().zip(src[j..].iter().step_by(g.s)) {
+                            *v = a;
+                        }
                     } else {
                         for (ox, v) in d.iter_mut().enumerate() {
                             let ix = (ox * g.s + j) as isize - g.p as isize;
@@ -331,6 +336,10 @@ fn col2im(cols: &[f32], g: ConvGeom, dx: &mut [f32]) {
                     let s = &src[oy * g.ow..(oy + 1) * g.ow];
                     if g.s == 1 && g.p == 0 {
                         for (a, &b) in d[j..j + g.ow].iter_mut().zip(s) {
+                            *a += b;
+                        }
+                    } else if g.p == 0 {
+                        for (a, &b) in d[j..].iter_mut().step_by(g.s).zip(s) {
                             *a += b;
                         }
                     } else {
