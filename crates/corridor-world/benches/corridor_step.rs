@@ -1,0 +1,25 @@
+//! A full env step of `corridor-static` with its 150 x 150 depth observation.
+use criterion::{Criterion, criterion_group, criterion_main};
+use kestrel_core::Env;
+use kestrel_corridor::CorridorStatic;
+
+fn bench(c: &mut Criterion) {
+    let mut env = CorridorStatic::paper();
+    env.reset(Some(0)).expect("reset");
+    let mut k = 0usize;
+    c.bench_function("corridor_static_step_150x150", |b| {
+        b.iter(|| {
+            // Alternate left/right so the drone stays near the start box.
+            k += 1;
+            let a = if k % 2 == 0 { 1 } else { 2 };
+            let s = env.step(&a).expect("step");
+            if s.done() {
+                env.reset(None).expect("reset");
+            }
+            s.reward
+        });
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,72 @@
+//! # kestrel-corridor
+//!
+//! Obstacle worlds for drone reinforcement learning, built from kestrel-raycast primitives:
+//!
+//! | env | type | what |
+//! |---|---|---|
+//! | `corridor-static` | [`CorridorStatic`] (`Action = usize`) | the thesis corridor (PAPERS.md §3), 6 discrete velocity actions |
+//! | `corridor-static-continuous` | [`CorridorStaticContinuous`] (`Action = Vec<f32>`) | the same, `v ∈ [-1, 1]³` m/s |
+//!
+//! Observations are flat `Vec<f32>` laid out as the env's `Space::Tuple` declares: the depth
+//! frame first, then the vector part (see [`corridor`]). The drone is a sphere; each agent step
+//! is cut into straight segments swept exactly against the scene, so nothing tunnels through a
+//! 1 m column.
+//!
+//! Equations: the first-order velocity response `v̇ = (c − v)/τ` solved in closed form
+//! ([`kinematics`]); the per-axis goal distance (thesis eq. 4.1); the movement reward
+//! `(d_prev − d_cur) − d_pos` (eq. 4.2) and Table 4.3's terminal and hover rewards.
+//!
+//! ```
+//! use kestrel_core::Env;
+//! use kestrel_corridor::{CorridorConfig, CorridorStatic};
+//!
+//! // A small 16 x 16 camera keeps the example fast; the thesis uses 150 x 150.
+//! let mut env = CorridorStatic::new(CorridorConfig::default().with_resolution(16, 16))?;
+//! let (obs, _) = env.reset(Some(7))?;
+//! assert_eq!(obs.len(), 16 * 16 + 9 + 10 * 6);
+//! let mut last = None;
+//! for _ in 0..40 {
+//!     let step = env.step(&0)?; // forward at 1 m/s
+//!     let done = step.done();
+//!     last = Some(step);
+//!     if done { break; }
+//! }
+//! // 40 forward steps (20 s) cover at most 20 m: the drone is at or before level 1.
+//! assert!(env.position().x < 2.5 + 20.0);
+//! assert!(last.unwrap().info.get("level").unwrap() <= 1.0);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+#![warn(missing_docs)]
+
+pub mod corridor;
+mod error;
+pub mod kinematics;
+
+pub use corridor::{
+    CorridorConfig, CorridorRewards, CorridorStatic, CorridorStaticContinuous, DISCRETE_ACTIONS,
+    HOVER,
+};
+pub use error::CorridorError;
+pub use kinematics::{FirstOrderVelocity, KinematicState};
+
+/// Names of the envs this crate provides with discrete actions (for a CLI registry).
+pub const DISCRETE_ENV_NAMES: [&str; 1] = ["corridor-static"];
+
+/// Names of the envs this crate provides with continuous actions (for a CLI registry).
+pub const CONTINUOUS_ENV_NAMES: [&str; 1] = ["corridor-static-continuous"];
+
+/// The discrete-action env called `name` with its paper config, boxed.
+pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
+    match name {
+        "corridor-static" => Some(Box::new(CorridorStatic::paper())),
+        _ => None,
+    }
+}
+
+/// The continuous-action env called `name` with its paper config, boxed.
+pub fn make_continuous_env(name: &str) -> Option<kestrel_core::DynContinuousEnv> {
+    match name {
+        "corridor-static-continuous" => Some(Box::new(CorridorStaticContinuous::paper())),
+        _ => None,
+    }
+}
