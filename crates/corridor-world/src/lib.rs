@@ -6,6 +6,7 @@
 //! |---|---|---|
 //! | `corridor-static` | [`CorridorStatic`] (`Action = usize`) | the thesis corridor (PAPERS.md §3), 6 discrete velocity actions |
 //! | `corridor-static-continuous` | [`CorridorStaticContinuous`] (`Action = Vec<f32>`) | the same, `v ∈ [-1, 1]³` m/s |
+//! | `channel` | [`Channel`] (`Action = Vec<f32>`) | the I-TD3 obstacle channel (PAPERS.md §1), seed quadcopter under the PID attitude interface |
 //!
 //! Observations are flat `Vec<f32>` laid out as the env's `Space::Tuple` declares: the depth
 //! frame first, then the vector part (see [`corridor`]). The drone is a sphere; each agent step
@@ -38,10 +39,12 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod channel;
 pub mod corridor;
 mod error;
 pub mod kinematics;
 
+pub use channel::{CHANNEL_OBS_DIM, Channel, ChannelConfig, ChannelPart, ChannelRow};
 pub use corridor::{
     CorridorConfig, CorridorRewards, CorridorStatic, CorridorStaticContinuous, DISCRETE_ACTIONS,
     HOVER,
@@ -53,7 +56,7 @@ pub use kinematics::{FirstOrderVelocity, KinematicState};
 pub const DISCRETE_ENV_NAMES: [&str; 1] = ["corridor-static"];
 
 /// Names of the envs this crate provides with continuous actions (for a CLI registry).
-pub const CONTINUOUS_ENV_NAMES: [&str; 1] = ["corridor-static-continuous"];
+pub const CONTINUOUS_ENV_NAMES: [&str; 2] = ["corridor-static-continuous", "channel"];
 
 /// The discrete-action env called `name` with its paper config, boxed.
 pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
@@ -67,6 +70,7 @@ pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
 pub fn make_continuous_env(name: &str) -> Option<kestrel_core::DynContinuousEnv> {
     match name {
         "corridor-static-continuous" => Some(Box::new(CorridorStaticContinuous::paper())),
+        "channel" => Some(Box::new(Channel::paper())),
         _ => None,
     }
 }
