@@ -43,6 +43,8 @@ pub mod channel;
 pub mod corridor;
 mod error;
 pub mod kinematics;
+pub mod scripted;
+pub mod viz;
 
 pub use channel::{CHANNEL_OBS_DIM, Channel, ChannelConfig, ChannelPart, ChannelRow};
 pub use corridor::{
