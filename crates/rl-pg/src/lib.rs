@@ -1,0 +1,71 @@
+//! # kestrel-pg
+//!
+//! Policy-gradient learners for Kestrel: generalized advantage estimation, PPO and TRPO,
+//! for `Discrete` actions (categorical policy, `Action = usize`) and `Box` actions
+//! (Gaussian policy with a state-independent log-std, `Action = Vec<f32>`). The learners
+//! know environments only through kestrel-core's [`Env`](kestrel_core::Env) trait and
+//! train through its harness ([`TrainOptions`](kestrel_core::TrainOptions),
+//! [`TrainReport`](kestrel_core::TrainReport), evaluation, callbacks, run directory).
+//!
+//! ```
+//! use kestrel_core::{Env, EnvError, Info, Space, Step, TrainOptions};
+//! use kestrel_pg::ppo::{self, PpoConfig};
+//!
+//! /// Say `1` to get a reward; episodes last 8 steps.
+//! #[derive(Clone)]
+//! struct Bandit { t: usize, o: Space, a: Space }
+//! impl Env for Bandit {
+//!     type Obs = Vec<f32>;
+//!     type Action = usize;
+//!     fn observation_space(&self) -> &Space { &self.o }
+//!     fn action_space(&self) -> &Space { &self.a }
+//!     fn reset(&mut self, _: Option<u64>) -> Result<(Vec<f32>, Info), EnvError> {
+//!         self.t = 0;
+//!         Ok((vec![0.0], Info::new()))
+//!     }
+//!     fn step(&mut self, a: &usize) -> Result<Step<Vec<f32>>, EnvError> {
+//!         self.t += 1;
+//!         Ok(Step { obs: vec![0.0], reward: (*a == 1) as u8 as f64, terminated: false,
+//!                   truncated: self.t == 8, info: Info::new() })
+//!     }
+//! }
+//! let env = Bandit { t: 0, o: Space::uniform_box(1, -1.0, 1.0)?, a: Space::Discrete(2) };
+//! let mut config = PpoConfig::default();
+//! config.n_envs = 2;
+//! config.n_steps = 64;
+//! config.learning_rate = 3e-3;
+//! let opts = TrainOptions { total_steps: 2048, eval_every: 1024, eval_episodes: 2, ..TrainOptions::default() };
+//! let (mut agent, report) = ppo::train(&config, env.clone(), env, &opts)?;
+//! assert_eq!(agent.predict(&[0.0])?, 1);
+//! assert_eq!(report.last_eval().unwrap().mean_return, 8.0);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! ## Equations
+//!
+//! - GAE (Schulman et al. 2016, eq. 16): `Â_t = Σ_l (γλ)^l δ_{t+l}`,
+//!   `δ_t = r_t + γ V(s_{t+1}) − V(s_t)`; terminals do not bootstrap, truncations bootstrap
+//!   from the stored final observation ([`gae`]).
+//! - PPO (Schulman et al. 2017, eq. 7): `L^CLIP = E[min(r Â, clip(r, 1−ε, 1+ε) Â)]`, and the
+//!   combined objective of eq. 9 `L^CLIP − c1 L^VF + c2 H` ([`ppo`]).
+//! - TRPO (Schulman et al. 2015): maximize `E[r Â]` subject to `E[KL(π_old ‖ π)] ≤ δ`; the
+//!   step is `sqrt(2δ / xᵀFx) · x` with `x = F⁻¹g` from conjugate gradient on the
+//!   Fisher-vector product `F v = Jᵀ M J v` (a JVP, the head's Fisher `M`, and a VJP),
+//!   followed by a backtracking line search ([`trpo`]).
+#![warn(missing_docs)]
+
+pub mod dist;
+pub mod error;
+pub mod gae;
+pub mod policy;
+pub mod ppo;
+pub mod rollout;
+pub mod trpo;
+
+pub use dist::Head;
+pub use error::{PgError, Result};
+pub use gae::{GaeOutput, RolloutView, gae};
+pub use policy::{ActorCritic, NetConfig, ObsNorm, PgAction, PgAgent, Policy};
+pub use ppo::{LrSchedule, PpoConfig};
+pub use rollout::{NoCallback, Rollout, StopOnReturn};
+pub use trpo::TrpoConfig;

@@ -1,0 +1,486 @@
+//! Proximal Policy Optimization (Schulman, Wolski, Dhariwal, Radford and Klimov 2017),
+//! with the implementation details of Stable-Baselines3's `PPO`.
+//!
+//! Reads top to bottom: config -> networks -> ALGO LOGIC (the clipped surrogate, eq. 7 of
+//! the paper; the value loss; the entropy bonus; the combined objective, eq. 9) -> the
+//! training loop.
+
+use kestrel_core::vector::VecEnv;
+use kestrel_core::{Callback, Env, SeedStream, TrainOptions, TrainReport};
+use kestrel_nn::{Adam, AdamConfig, Parameters, Tensor, clip_grad_norm};
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, ensure};
+use crate::gae::gae;
+use crate::policy::{ActorCritic, NetConfig, PgAction, PgAgent};
+use crate::rollout::{NoCallback, Rollout, Runner, clone_vec, finite, gather};
+
+/// A learning-rate schedule over the training budget.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum LrSchedule {
+    /// The same learning rate throughout.
+    Constant,
+    /// `lr · progress_remaining`, falling linearly to 0 (rl-zoo's `lin_<lr>`).
+    Linear,
+}
+
+/// PPO hyper-parameters. `Default` is SB3's `PPO` ("(SB3)"); values marked "(ours)" are
+/// choices of this crate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub struct PpoConfig {
+    /// Parallel envs (SB3: 1).
+    pub n_envs: usize,
+    /// Steps per env per rollout (SB3: 2048).
+    pub n_steps: usize,
+    /// Minibatch size (SB3: 64).
+    pub batch_size: usize,
+    /// Passes over each rollout (SB3: 10).
+    pub n_epochs: usize,
+    /// Adam learning rate (SB3: 3e-4).
+    pub learning_rate: f32,
+    /// Learning-rate schedule (SB3: constant).
+    pub lr_schedule: LrSchedule,
+    /// Discount γ (SB3: 0.99).
+    pub gamma: f32,
+    /// GAE λ (SB3: 0.95).
+    pub gae_lambda: f32,
+    /// Clip range ε of the surrogate (paper, SB3: 0.2).
+    pub clip_range: f32,
+    /// Clip range of the value prediction around the old value; `None` = no clipping (SB3).
+    pub clip_range_vf: Option<f32>,
+    /// Normalize advantages per minibatch (SB3: true).
+    pub normalize_advantage: bool,
+    /// Entropy coefficient c2 (SB3: 0).
+    pub ent_coef: f32,
+    /// Value-loss coefficient c1 (SB3: 0.5).
+    pub vf_coef: f32,
+    /// Global gradient-norm clip (SB3: 0.5).
+    pub max_grad_norm: f32,
+    /// Stop the epochs of an update early when the approximate KL exceeds 1.5× this
+    /// (SB3: None).
+    pub target_kl: Option<f32>,
+    /// Normalize observations with running statistics (SB3 `VecNormalize`; default off).
+    pub normalize_obs: bool,
+    /// Networks (SB3: 64-64 tanh, orthogonal init, log σ = 0).
+    pub net: NetConfig,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            n_envs: 1,
+            n_steps: 2048,
+            batch_size: 64,
+            n_epochs: 10,
+            learning_rate: 3e-4,
+            lr_schedule: LrSchedule::Constant,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip_range: 0.2,
+            clip_range_vf: None,
+            normalize_advantage: true,
+            ent_coef: 0.0,
+            vf_coef: 0.5,
+            max_grad_norm: 0.5,
+            target_kl: None,
+            normalize_obs: false,
+            net: NetConfig::default(),
+        }
+    }
+}
+
+impl PpoConfig {
+    /// PAPERS.md §3 (the depth-camera corridor thesis): batch 128, lr 1e-4, clip 0.1,
+    /// max grad norm 0.5; the rest SB3's.
+    pub fn corridor() -> Self {
+        Self {
+            batch_size: 128,
+            learning_rate: 1e-4,
+            clip_range: 0.1,
+            max_grad_norm: 0.5,
+            ..Self::default()
+        }
+    }
+
+    /// rl-zoo's tuned CartPole-v1 hyper-parameters: 8 envs × 32 steps, batch 256, 20
+    /// epochs, γ 0.98, λ 0.8, lr 1e-3 falling linearly, clip 0.2, no entropy bonus.
+    pub fn cartpole() -> Self {
+        Self {
+            n_envs: 8,
+            n_steps: 32,
+            batch_size: 256,
+            n_epochs: 20,
+            learning_rate: 1e-3,
+            lr_schedule: LrSchedule::Linear,
+            gamma: 0.98,
+            gae_lambda: 0.8,
+            clip_range: 0.2,
+            ent_coef: 0.0,
+            ..Self::default()
+        }
+    }
+
+    /// rl-zoo's tuned Pendulum-v1 hyper-parameters (without gSDE): 4 envs × 1024 steps,
+    /// γ 0.9, λ 0.95, 10 epochs, lr 1e-3, clip 0.2.
+    pub fn pendulum() -> Self {
+        Self {
+            n_envs: 4,
+            n_steps: 1024,
+            gamma: 0.9,
+            gae_lambda: 0.95,
+            n_epochs: 10,
+            learning_rate: 1e-3,
+            clip_range: 0.2,
+            ent_coef: 0.0,
+            ..Self::default()
+        }
+    }
+
+    /// Checks every field, naming the first one out of range.
+    pub fn validate(&self) -> Result<()> {
+        ensure(self.n_envs > 0, "n_envs", self.n_envs, "positive")?;
+        ensure(self.n_steps > 0, "n_steps", self.n_steps, "positive")?;
+        ensure(
+            self.batch_size > 0,
+            "batch_size",
+            self.batch_size,
+            "positive",
+        )?;
+        ensure(self.n_epochs > 0, "n_epochs", self.n_epochs, "positive")?;
+        ensure(
+            self.learning_rate.is_finite() && self.learning_rate >= 0.0,
+            "learning_rate",
+            self.learning_rate,
+            "finite and >= 0",
+        )?;
+        ensure(
+            (0.0..=1.0).contains(&self.gamma),
+            "gamma",
+            self.gamma,
+            "in [0, 1]",
+        )?;
+        ensure(
+            (0.0..=1.0).contains(&self.gae_lambda),
+            "gae_lambda",
+            self.gae_lambda,
+            "in [0, 1]",
+        )?;
+        ensure(
+            self.clip_range > 0.0 && self.clip_range.is_finite(),
+            "clip_range",
+            self.clip_range,
+            "positive",
+        )?;
+        if let Some(c) = self.clip_range_vf {
+            ensure(c > 0.0 && c.is_finite(), "clip_range_vf", c, "positive")?;
+        }
+        ensure(
+            self.ent_coef.is_finite(),
+            "ent_coef",
+            self.ent_coef,
+            "finite",
+        )?;
+        ensure(
+            self.vf_coef.is_finite() && self.vf_coef >= 0.0,
+            "vf_coef",
+            self.vf_coef,
+            "finite and >= 0",
+        )?;
+        ensure(
+            self.max_grad_norm > 0.0,
+            "max_grad_norm",
+            self.max_grad_norm,
+            "positive",
+        )?;
+        if let Some(k) = self.target_kl {
+            ensure(k > 0.0, "target_kl", k, "positive")?;
+        }
+        ensure(
+            !self.net.hidden.contains(&0),
+            "net.hidden",
+            format!("{:?}", self.net.hidden),
+            "positive widths",
+        )?;
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// ALGO LOGIC
+// ---------------------------------------------------------------------------------------
+
+/// The clipped surrogate loss (eq. 7, negated for minimization) over a minibatch:
+/// `L = −(1/B) Σ min(r_i Â_i, clip(r_i, 1−ε, 1+ε) Â_i)` with `r_i = exp(log π − log π_old)`.
+/// Returns `(L, ∂L/∂log π_i, clip fraction)`. Where the clipped term is the minimum and
+/// `r_i` is outside `[1−ε, 1+ε]`, the term is constant and its gradient is exactly zero.
+pub fn clipped_surrogate(
+    log_probs: &[f32],
+    old_log_probs: &[f32],
+    advantages: &[f32],
+    clip: f32,
+) -> (f32, Vec<f32>, f32) {
+    let b = log_probs.len().max(1) as f32;
+    let mut loss = 0.0f32;
+    let mut clipped = 0usize;
+    let grads = log_probs
+        .iter()
+        .zip(old_log_probs)
+        .zip(advantages)
+        .map(|((&lp, &old), &a)| {
+            let r = (lp - old).exp();
+            let unclipped = r * a;
+            let rc = r.clamp(1.0 - clip, 1.0 + clip);
+            let clipped_term = rc * a;
+            if (r - 1.0).abs() > clip {
+                clipped += 1;
+            }
+            if unclipped <= clipped_term {
+                loss -= unclipped;
+                -unclipped / b // d(r a)/d log π = r a
+            } else {
+                loss -= clipped_term;
+                // min is the clipped term: its gradient is r a inside the range, 0 outside.
+                if (1.0 - clip..=1.0 + clip).contains(&r) {
+                    -unclipped / b
+                } else {
+                    0.0
+                }
+            }
+        })
+        .collect();
+    (loss / b, grads, clipped as f32 / b)
+}
+
+/// Statistics of one PPO update.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct PpoStats {
+    /// Mean clipped-surrogate loss of the last epoch.
+    pub policy_loss: f32,
+    /// Mean value loss of the last epoch.
+    pub value_loss: f32,
+    /// Mean entropy of the last epoch.
+    pub entropy: f32,
+    /// Mean approximate KL `E[(r − 1) − log r]` of the last epoch.
+    pub approx_kl: f32,
+    /// Fraction of samples whose ratio was clipped, last epoch.
+    pub clip_fraction: f32,
+    /// Epochs run (fewer than `n_epochs` if `target_kl` stopped them).
+    pub epochs: usize,
+}
+
+/// Normalizes advantages to zero mean and unit (unbiased, as `torch.std`) std.
+pub(crate) fn normalize(adv: &mut [f32]) {
+    if adv.len() < 2 {
+        return;
+    }
+    let n = adv.len() as f64;
+    let m = adv.iter().map(|&a| f64::from(a)).sum::<f64>() / n;
+    let var = adv.iter().map(|&a| (f64::from(a) - m).powi(2)).sum::<f64>() / (n - 1.0);
+    let s = var.sqrt() + 1e-8;
+    for a in adv {
+        *a = ((f64::from(*a) - m) / s) as f32;
+    }
+}
+
+/// One PPO update (all epochs over one rollout). `step` is only used to name the step in
+/// a non-finite error.
+pub fn ppo_update(
+    config: &PpoConfig,
+    model: &mut ActorCritic,
+    adam: &mut Adam,
+    rollout: &Rollout,
+    rng: &mut impl rand::Rng,
+    step: u64,
+) -> Result<PpoStats> {
+    let g = gae(&rollout.view(), config.gamma, config.gae_lambda)?;
+    let head = model.pi.head;
+    let len = rollout.len();
+    let mut idx: Vec<usize> = (0..len).collect();
+    let mut stats = PpoStats::default();
+    for epoch in 0..config.n_epochs {
+        idx.shuffle(rng);
+        let (mut pl, mut vl, mut en, mut kl, mut cf, mut nb) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for mb in idx.chunks(config.batch_size) {
+            let b = mb.len();
+            let obs = rollout.obs_rows(mb)?;
+            let acts = rollout.action_rows(mb);
+            let old_lp = gather(&rollout.log_probs, mb);
+            let old_v = gather(&rollout.values, mb);
+            let ret = gather(&g.returns, mb);
+            let mut adv = gather(&g.advantages, mb);
+            if config.normalize_advantage {
+                normalize(&mut adv);
+            }
+            // Policy: clipped surrogate (eq. 7) and entropy bonus.
+            let out = model.pi.net.forward(&obs)?;
+            let ls = model.pi.log_std.value.data().to_vec();
+            let lp = head.log_prob(&out, &ls, &acts);
+            let ent = head.entropy(&out, &ls);
+            let (policy_loss, g_lp, clip_frac) =
+                clipped_surrogate(&lp, &old_lp, &adv, config.clip_range);
+            let ent_mean = ent.iter().sum::<f32>() / b as f32;
+            // loss term ent_coef * (−mean H): ∂/∂H_i = −ent_coef / B.
+            let g_h = vec![-config.ent_coef / b as f32; b];
+            let (d_out, d_ls) = head.backward(&out, &ls, &acts, &g_lp, &g_h);
+            // Value: (optionally clipped) MSE to the λ-returns, times vf_coef.
+            let v = model.vf.forward(&obs)?;
+            let mut d_v = Tensor::zeros(v.shape());
+            let mut value_loss = 0.0f32;
+            for i in 0..b {
+                let raw = v.data()[i];
+                let (pred, pass) = match config.clip_range_vf {
+                    Some(c) => {
+                        let dv = raw - old_v[i];
+                        (old_v[i] + dv.clamp(-c, c), dv.abs() <= c)
+                    }
+                    None => (raw, true),
+                };
+                let e = pred - ret[i];
+                value_loss += e * e / b as f32;
+                d_v.data_mut()[i] = if pass {
+                    config.vf_coef * 2.0 * e / b as f32
+                } else {
+                    0.0
+                };
+            }
+            let loss = policy_loss - config.ent_coef * ent_mean + config.vf_coef * value_loss;
+            finite("PPO loss", step, f64::from(loss))?;
+            // Gradient step on the combined objective (eq. 9), globally clipped.
+            model.zero_grad();
+            model.pi.net.backward_params(&d_out)?;
+            for (gr, d) in model.pi.log_std.grad.data_mut().iter_mut().zip(&d_ls) {
+                *gr += d;
+            }
+            model.vf.backward_params(&d_v)?;
+            let norm = clip_grad_norm(model, config.max_grad_norm)?;
+            finite("PPO gradient norm", step, f64::from(norm))?;
+            adam.step(model)?;
+            let approx_kl: f32 = lp
+                .iter()
+                .zip(&old_lp)
+                .map(|(&l, &o)| {
+                    let lr = l - o;
+                    lr.exp() - 1.0 - lr
+                })
+                .sum::<f32>()
+                / b as f32;
+            pl += policy_loss;
+            vl += value_loss;
+            en += ent_mean;
+            kl += approx_kl;
+            cf += clip_frac;
+            nb += 1.0;
+        }
+        stats = PpoStats {
+            policy_loss: pl / nb,
+            value_loss: vl / nb,
+            entropy: en / nb,
+            approx_kl: kl / nb,
+            clip_fraction: cf / nb,
+            epochs: epoch + 1,
+        };
+        if let Some(t) = config.target_kl
+            && stats.approx_kl > 1.5 * t
+        {
+            break;
+        }
+    }
+    Ok(stats)
+}
+
+// ---------------------------------------------------------------------------------------
+// Training loop
+// ---------------------------------------------------------------------------------------
+
+/// Trains PPO on `config.n_envs` clones of `env`, evaluating on `eval_env`.
+pub fn train<E>(
+    config: &PpoConfig,
+    env: E,
+    eval_env: E,
+    opts: &TrainOptions,
+) -> Result<(PgAgent<E::Action>, TrainReport)>
+where
+    E: Env<Obs = Vec<f32>> + Clone + Send,
+    E::Action: PgAction,
+{
+    train_with_callback(config, env, eval_env, opts, &mut NoCallback)
+}
+
+/// [`train`] with a callback (early stopping, custom logging).
+pub fn train_with_callback<E>(
+    config: &PpoConfig,
+    env: E,
+    eval_env: E,
+    opts: &TrainOptions,
+    callback: &mut dyn Callback,
+) -> Result<(PgAgent<E::Action>, TrainReport)>
+where
+    E: Env<Obs = Vec<f32>> + Clone + Send,
+    E::Action: PgAction,
+{
+    config.validate()?;
+    let venv = clone_vec(env, config.n_envs)?;
+    train_vec(config, venv, eval_env, opts, callback)
+}
+
+/// [`train`] on a vector env built by the caller (its length overrides `config.n_envs`).
+pub fn train_vec<E>(
+    config: &PpoConfig,
+    venv: VecEnv<E>,
+    eval_env: E,
+    opts: &TrainOptions,
+    callback: &mut dyn Callback,
+) -> Result<(PgAgent<E::Action>, TrainReport)>
+where
+    E: Env<Obs = Vec<f32>> + Send,
+    E::Action: PgAction,
+{
+    config.validate()?;
+    let seeds = SeedStream::new(opts.seed);
+    let head = <E::Action as PgAction>::head_for(venv.action_space())?;
+    let mut runner = Runner::new(
+        venv,
+        eval_env,
+        config.normalize_obs,
+        seeds.seed("env"),
+        seeds.seed("eval"),
+        opts,
+        config,
+        callback,
+        "ppo",
+    )?;
+    let mut model = ActorCritic::new(
+        runner.obs_dim(),
+        head,
+        &config.net,
+        seeds.seed("policy-init"),
+        seeds.seed("value-init"),
+    )?;
+    let mut adam = Adam::new(AdamConfig::with_lr(config.learning_rate), &model)?;
+    let mut act_rng = seeds.rng("action");
+    let mut mb_rng = seeds.rng("minibatch");
+    while !runner.done() {
+        let lr = match config.lr_schedule {
+            LrSchedule::Constant => config.learning_rate,
+            LrSchedule::Linear => {
+                (f64::from(config.learning_rate) * runner.progress_remaining()) as f32
+            }
+        };
+        adam.set_lr(lr.max(0.0))?;
+        let Some(rollout) = runner.collect(&mut model, config.n_steps, &mut act_rng)? else {
+            break;
+        };
+        ppo_update(
+            config,
+            &mut model,
+            &mut adam,
+            &rollout,
+            &mut mb_rng,
+            runner.steps,
+        )?;
+    }
+    runner.finish(model)
+}
