@@ -95,7 +95,9 @@ fn check_layout(
 /// ```
 ///
 /// The bias corrections are computed in f64 (as Python floats in torch), everything per element
-/// in f32.
+/// in f32. One deviation: moments that underflow to subnormal floats are set to zero. Their
+/// contribution to an update is below `lr * 1e-30`, invisible to any normal f32 parameter, and
+/// subnormal arithmetic would otherwise double the cost of every later step.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Adam {
     config: AdamConfig,
@@ -206,8 +208,16 @@ fn adam_avx2(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], s: &AdamSca
 fn adam_body(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], s: &AdamScalars) {
     for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
         let g = if s.wd == 0.0 { g } else { g + s.wd * *p };
-        *m += s.one_minus_b1 * (g - *m);
-        *v = *v * s.b2 + s.one_minus_b2 * g * g;
+        let mn = *m + s.one_minus_b1 * (g - *m);
+        let vn = *v * s.b2 + s.one_minus_b2 * g * g;
+        // Subnormal moments are flushed to zero: they change no f32 parameter (their update is
+        // below lr * 1e-30) but make every later step ~2x slower on x86.
+        *m = if mn.abs() < f32::MIN_POSITIVE {
+            0.0
+        } else {
+            mn
+        };
+        *v = if vn < f32::MIN_POSITIVE { 0.0 } else { vn };
         let denom = v.sqrt() / s.bc2_sqrt + s.eps;
         *p -= s.step_size * (*m / denom);
     }
