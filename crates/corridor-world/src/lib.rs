@@ -6,6 +6,7 @@
 //! |---|---|---|
 //! | `corridor-static` | [`CorridorStatic`] (`Action = usize`) | the thesis corridor (PAPERS.md §3), 6 discrete velocity actions |
 //! | `corridor-static-continuous` | [`CorridorStaticContinuous`] (`Action = Vec<f32>`) | the same, `v ∈ [-1, 1]³` m/s |
+//! | `corridor-dynamic` | [`CorridorDynamic`] (`Action = usize`) | moving cubes and squashed cylinders, 3 stacked frames; `corridor-dynamic-shuffled` shuffles the level order |
 //! | `channel` | [`Channel`] (`Action = Vec<f32>`) | the I-TD3 obstacle channel (PAPERS.md §1), seed quadcopter under the PID attitude interface |
 //!
 //! Observations are flat `Vec<f32>` laid out as the env's `Space::Tuple` declares: the depth
@@ -41,6 +42,7 @@
 
 pub mod channel;
 pub mod corridor;
+pub mod dynamic;
 mod error;
 pub mod kinematics;
 pub mod scripted;
@@ -51,11 +53,16 @@ pub use corridor::{
     CorridorConfig, CorridorRewards, CorridorStatic, CorridorStaticContinuous, DISCRETE_ACTIONS,
     HOVER,
 };
+pub use dynamic::{CorridorDynamic, DynamicConfig, MovingObstacle, MovingShape};
 pub use error::CorridorError;
 pub use kinematics::{FirstOrderVelocity, KinematicState};
 
 /// Names of the envs this crate provides with discrete actions (for a CLI registry).
-pub const DISCRETE_ENV_NAMES: [&str; 1] = ["corridor-static"];
+pub const DISCRETE_ENV_NAMES: [&str; 3] = [
+    "corridor-static",
+    "corridor-dynamic",
+    "corridor-dynamic-shuffled",
+];
 
 /// Names of the envs this crate provides with continuous actions (for a CLI registry).
 pub const CONTINUOUS_ENV_NAMES: [&str; 2] = ["corridor-static-continuous", "channel"];
@@ -64,6 +71,11 @@ pub const CONTINUOUS_ENV_NAMES: [&str; 2] = ["corridor-static-continuous", "chan
 pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
     match name {
         "corridor-static" => Some(Box::new(CorridorStatic::paper())),
+        "corridor-dynamic" => Some(Box::new(CorridorDynamic::paper())),
+        "corridor-dynamic-shuffled" => Some(Box::new(
+            CorridorDynamic::new(DynamicConfig::default().with_shuffle(true))
+                .expect("the default config is valid"),
+        )),
         _ => None,
     }
 }
