@@ -238,6 +238,18 @@ impl Sequential {
     }
 
     fn predict_scratch(&self, x: &Tensor, out: &mut Tensor, s: &mut Scratch) -> Result<()> {
+        // Shape pass: validates every layer and sizes both ping-pong buffers to the largest
+        // activation, so that steady-state calls never reallocate whatever their parity.
+        s.shape_a.clear();
+        s.shape_a.extend_from_slice(x.shape());
+        let mut largest = 0;
+        for l in &self.layers {
+            l.shape_into(&s.shape_a, &mut s.shape_b)?;
+            largest = largest.max(s.shape_b.iter().product::<usize>());
+            std::mem::swap(&mut s.shape_a, &mut s.shape_b);
+        }
+        s.a.reserve(largest.saturating_sub(s.a.len()));
+        s.b.reserve(largest.saturating_sub(s.b.len()));
         // The current activation is `x` until the first non-in-place layer, then `s.a`.
         let mut in_x = true;
         s.shape_a.clear();
