@@ -1,8 +1,9 @@
-//! Learning tests on classic control with fixed seeds. Each run stops as soon as an
-//! evaluation passes its threshold. All seeds are recorded by `examples/seeds.rs`.
+//! Learning tests on classic control with fixed seeds: each test needs 2 of seeds 0, 1, 2
+//! to pass (it stops after two passes). Each run stops as soon as an evaluation (10
+//! deterministic episodes) reaches its threshold. `examples/seeds.rs` records all seeds.
 
 use kestrel_classic::{make_cartpole, make_pendulum};
-use kestrel_core::TrainOptions;
+use kestrel_core::{TrainOptions, TrainReport};
 use kestrel_pg::StopOnReturn;
 use kestrel_pg::ppo::{self, PpoConfig};
 use kestrel_pg::trpo::{self, TrpoConfig};
@@ -17,47 +18,68 @@ fn opts(seed: u64, total: u64, every: u64) -> TrainOptions {
     }
 }
 
-#[test]
-fn ppo_solves_cartpole() {
-    let mut stop = StopOnReturn { threshold: 475.0 };
-    let (_, r) = ppo::train_with_callback(
-        &PpoConfig::cartpole(),
-        make_cartpole(),
-        make_cartpole(),
-        &opts(0, 100_000, 4096),
-        &mut stop,
-    )
-    .unwrap();
-    let best = r.best_eval_return().unwrap();
-    assert!(best >= 475.0, "best eval {best} after {} steps", r.steps);
+/// Runs seeds 0, 1, 2 until two reach `threshold`; panics with every result otherwise.
+fn two_of_three(threshold: f64, mut run: impl FnMut(u64) -> TrainReport) {
+    let mut passes = 0;
+    let mut results = Vec::new();
+    for seed in 0..3 {
+        let r = run(seed);
+        let best = r.best_eval_return().unwrap_or(f64::NEG_INFINITY);
+        results.push((seed, best, r.steps));
+        if best >= threshold {
+            passes += 1;
+            if passes == 2 {
+                return;
+            }
+        }
+    }
+    panic!("fewer than 2 of 3 seeds reached {threshold}: (seed, best eval, steps) = {results:?}");
 }
 
 #[test]
-fn trpo_solves_cartpole() {
-    let mut stop = StopOnReturn { threshold: 475.0 };
-    let (_, r) = trpo::train_with_callback(
-        &TrpoConfig::cartpole(),
-        make_cartpole(),
-        make_cartpole(),
-        &opts(0, 100_000, 4096),
-        &mut stop,
-    )
-    .unwrap();
-    let best = r.best_eval_return().unwrap();
-    assert!(best >= 475.0, "best eval {best} after {} steps", r.steps);
+fn ppo_solves_cartpole_2_of_3_seeds() {
+    two_of_three(475.0, |seed| {
+        let mut stop = StopOnReturn { threshold: 475.0 };
+        ppo::train_with_callback(
+            &PpoConfig::cartpole(),
+            make_cartpole(),
+            make_cartpole(),
+            &opts(seed, 100_000, 4096),
+            &mut stop,
+        )
+        .unwrap()
+        .1
+    });
 }
 
 #[test]
-fn ppo_solves_pendulum() {
-    let mut stop = StopOnReturn { threshold: -300.0 };
-    let (_, r) = ppo::train_with_callback(
-        &PpoConfig::pendulum(),
-        make_pendulum(),
-        make_pendulum(),
-        &opts(0, 200_000, 8192),
-        &mut stop,
-    )
-    .unwrap();
-    let best = r.best_eval_return().unwrap();
-    assert!(best >= -300.0, "best eval {best} after {} steps", r.steps);
+fn trpo_solves_cartpole_2_of_3_seeds() {
+    two_of_three(475.0, |seed| {
+        let mut stop = StopOnReturn { threshold: 475.0 };
+        trpo::train_with_callback(
+            &TrpoConfig::cartpole(),
+            make_cartpole(),
+            make_cartpole(),
+            &opts(seed, 100_000, 4096),
+            &mut stop,
+        )
+        .unwrap()
+        .1
+    });
+}
+
+#[test]
+fn ppo_solves_pendulum_2_of_3_seeds() {
+    two_of_three(-300.0, |seed| {
+        let mut stop = StopOnReturn { threshold: -300.0 };
+        ppo::train_with_callback(
+            &PpoConfig::pendulum(),
+            make_pendulum(),
+            make_pendulum(),
+            &opts(seed, 200_000, 8192),
+            &mut stop,
+        )
+        .unwrap()
+        .1
+    });
 }
