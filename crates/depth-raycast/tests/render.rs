@@ -80,9 +80,12 @@ fn assert_frames_equal(cam: &Camera, scene: &Scene) {
             i / cam.width()
         );
     }
-    let mut c = vec![0.0f32; cam.pixel_count()];
-    cam.render_into_par(scene, &mut c).unwrap();
-    assert_eq!(a, c, "parallel rows differ");
+    #[cfg(feature = "parallel")]
+    {
+        let mut c = vec![0.0f32; cam.pixel_count()];
+        cam.render_into_par(scene, &mut c).unwrap();
+        assert_eq!(a, c, "parallel rows differ");
+    }
     // Single-ray path through the BVH agrees too.
     let (w, h) = (cam.width(), cam.height());
     for &(u, v) in &[(0, 0), (w / 2, h / 2), (w - 1, 3.min(h - 1))] {
