@@ -42,6 +42,7 @@
 
 pub mod channel;
 pub mod corridor;
+pub mod dataset;
 pub mod dynamic;
 mod error;
 pub mod kinematics;
