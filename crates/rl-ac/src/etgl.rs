@@ -1,0 +1,397 @@
+//! ETGL-DDPG: DDPG with a goal-conditioned dual replay buffer, longest n-step returns and
+//! goal-conditioned exploration (PAPERS.md §2, seeds/quadcopter-drl-comparison-etgl.txt,
+//! Algorithm 1 and eqs. 24–28).
+//!
+//! The learner is [`crate::ddpg`]'s; what ETGL adds:
+//!
+//! 1. **GDRB** (Algorithm 1, lines 9–11): a whole episode waits, then goes to D+ if it
+//!    succeeded (`Info::success()` of its last step) and to D− otherwise; each minibatch mixes
+//!    the two, `round(ρ·m)` rows from D− (ρ = `failure_ratio`, 0.5 ours; the paper says "a
+//!    dynamic mixed distribution"). kestrel-replay's [`DualGoalConfig::gdrb`].
+//! 2. **Longest n-step target** (eq. 24, lines 13–14):
+//!    `y = Σ_{k<n} γ^k r_{t+k} + γ^n (1 − d) Q′(s_{t+n}, μ′(s_{t+n}))` with
+//!    `n = min(n_max, steps to the end of the stored episode)`, n_max = 5, computed by
+//!    kestrel-replay at sample time, on each side separately.
+//! 3. **Goal-conditioned exploration** (§3.5): the OU noise is biased along a goal
+//!    direction with a decaying weight,
+//!    `a = clip(μ(s) + N_t + w_t · κ · d̂(s), −1, 1)`, `w_t = max(0, 1 − t / T_decay)`,
+//!    `d̂ = d / ‖d‖`. The direction `d(s)`, in action space, comes from
+//!    [`GoalDirection`]: a slice of the observation (`ObsRange { start }`, the
+//!    `act_dim` elements from `start`, e.g. a relative goal position when the actions are
+//!    velocity commands), a constant vector, or any function of the observation
+//!    ([`EtglConfig::goal_fn`]). With `GoalDirection::None` exploration is plain OU.
+//!
+//! Ablations (Table 3): [`EtglConfig::fixed_n`], [`EtglConfig::one_step`],
+//! [`EtglConfig::without_dual_buffer`]. Note: kestrel-replay's n-step windows are
+//! episode-aware, so a fixed n is truncated at episode ends exactly as the "longest"
+//! rule is; `fixed_n(5)` and the full config therefore compute the same target here. The
+//! seed does not say what a fixed n does at an episode end, and this is the admissible
+//! reading.
+//!
+//! Not implemented: the original ETGL paper's count-based εt-greedy exploration.
+
+use kestrel_core::{Callback, Env, TrainOptions, TrainReport};
+use kestrel_replay::{DualGoalConfig, NStep};
+use serde::{Deserialize, Serialize};
+
+use crate::agent::Agent;
+use crate::common::{AcError, config_err};
+use crate::ddpg::{DdpgConfig, ExplorationBias, train_with_ddpg_replay};
+use crate::offpolicy::{LoopSpec, OffPolicyConfig, ReplaySpec};
+
+/// Where the exploration's goal direction comes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum GoalDirection {
+    /// No goal term (plain OU exploration).
+    None,
+    /// `obs[start..start + act_dim]`.
+    ObsRange {
+        /// First element.
+        start: usize,
+    },
+    /// A constant direction of length `act_dim`.
+    Constant(Vec<f32>),
+}
+
+/// A goal direction computed from the observation (not serialized; overrides
+/// [`EtglConfig::goal_direction`] when set).
+#[derive(Clone, Copy)]
+pub struct GoalFn(pub fn(&[f32]) -> Vec<f32>);
+
+impl std::fmt::Debug for GoalFn {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("GoalFn(..)")
+    }
+}
+
+impl PartialEq for GoalFn {
+    fn eq(&self, other: &Self) -> bool {
+        std::ptr::fn_addr_eq(self.0, other.0)
+    }
+}
+
+/// The n-step rule of the critic target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum NStepMode {
+    /// n = min(n_max, steps to the episode end) (paper: n_max = 5).
+    Longest {
+        /// The longest horizon.
+        n_max: usize,
+    },
+    /// A fixed n (episode-aware, so truncated at episode ends; see the module docs).
+    Fixed {
+        /// The horizon.
+        n: usize,
+    },
+    /// One-step targets (ablation "n = 1").
+    One,
+}
+
+impl NStepMode {
+    fn n(self) -> usize {
+        match self {
+            Self::Longest { n_max } => n_max,
+            Self::Fixed { n } => n,
+            Self::One => 1,
+        }
+    }
+}
+
+/// ETGL-DDPG hyper-parameters. `Default` is PAPERS.md §2.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub struct EtglConfig {
+    /// The DDPG learner (PAPERS.md §2: 400-300, actor lr 1e-4, critic lr 1e-3, batch 64,
+    /// OU σ 0.2, θ 0.15, dt 1e-2).
+    pub ddpg: DdpgConfig,
+    /// n-step rule (paper: longest, n_max = 5).
+    pub n_step: NStepMode,
+    /// Use the GDRB (paper: true); false is the "w/o dual buffer" ablation (one uniform
+    /// buffer, same n-step rule).
+    pub dual_buffer: bool,
+    /// Fraction of each batch from D− (ours: 0.5).
+    pub failure_ratio: f64,
+    /// The exploration's goal direction (ours: none by default, since it is task-specific).
+    pub goal_direction: GoalDirection,
+    /// A goal direction from the observation, overriding `goal_direction`.
+    #[serde(skip)]
+    pub goal_fn: Option<GoalFn>,
+    /// Initial weight κ of the goal term, in normalized action units (ours: 0.3).
+    pub goal_bias: f32,
+    /// Exploring steps over which the goal weight decays linearly to 0 (ours: 50 000).
+    pub goal_bias_decay_steps: u64,
+}
+
+impl Default for EtglConfig {
+    fn default() -> Self {
+        Self {
+            ddpg: DdpgConfig::etgl_paper(),
+            n_step: NStepMode::Longest { n_max: 5 },
+            dual_buffer: true,
+            failure_ratio: 0.5,
+            goal_direction: GoalDirection::None,
+            goal_fn: None,
+            goal_bias: 0.3,
+            goal_bias_decay_steps: 50_000,
+        }
+    }
+}
+
+impl EtglConfig {
+    /// Ablation: a fixed n (Table 3 rows "fixed n = 5", "fixed n = 3").
+    pub fn fixed_n(n: usize) -> Self {
+        Self {
+            n_step: NStepMode::Fixed { n },
+            ..Self::default()
+        }
+    }
+
+    /// Ablation: one-step targets (Table 3 row "n = 1").
+    pub fn one_step() -> Self {
+        Self {
+            n_step: NStepMode::One,
+            ..Self::default()
+        }
+    }
+
+    /// Ablation: one uniform buffer (Table 3 row "w/o dual buffer").
+    pub fn without_dual_buffer() -> Self {
+        Self {
+            dual_buffer: false,
+            ..Self::default()
+        }
+    }
+
+    /// Our small preset (ours): DDPG's `fast` loop (64-64, batch 128, lr 1e-3) with OU
+    /// exploration and the ETGL mechanisms at their paper values.
+    pub fn fast() -> Self {
+        let mut ddpg = DdpgConfig::fast();
+        ddpg.exploration = crate::common::NoiseConfig::ou();
+        ddpg.off = OffPolicyConfig::fast();
+        Self {
+            ddpg,
+            ..Self::default()
+        }
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), AcError> {
+        self.ddpg.validate()?;
+        if self.n_step.n() == 0 {
+            return Err(config_err("n_step", self.n_step, "n must be >= 1"));
+        }
+        if !(0.0..=1.0).contains(&self.failure_ratio) {
+            return Err(config_err(
+                "failure_ratio",
+                self.failure_ratio,
+                "must be in [0, 1]",
+            ));
+        }
+        if !(self.goal_bias.is_finite() && self.goal_bias >= 0.0) {
+            return Err(config_err(
+                "goal_bias",
+                self.goal_bias,
+                "must be finite and >= 0",
+            ));
+        }
+        Ok(())
+    }
+
+    fn replay(&self) -> ReplaySpec {
+        if self.dual_buffer {
+            ReplaySpec::DualGoal(DualGoalConfig {
+                failure_ratio: self.failure_ratio,
+                ..DualGoalConfig::gdrb(self.ddpg.off.buffer_size, 1, 1)
+            })
+        } else {
+            ReplaySpec::Uniform
+        }
+    }
+}
+
+/// The exploration bias `w_t κ d̂(s)` added to the noisy action.
+fn goal_bias(cfg: &EtglConfig, od: usize, ad: usize) -> Result<Option<ExplorationBias>, AcError> {
+    let dir: Box<dyn Fn(&[f32]) -> Vec<f32> + Send> = if let Some(GoalFn(f)) = cfg.goal_fn {
+        Box::new(f)
+    } else {
+        match &cfg.goal_direction {
+            GoalDirection::None => return Ok(None),
+            GoalDirection::ObsRange { start } => {
+                let start = *start;
+                if start + ad > od {
+                    return Err(config_err(
+                        "goal_direction",
+                        &cfg.goal_direction,
+                        "obs[start..start + act_dim] must lie inside the observation",
+                    ));
+                }
+                Box::new(move |o: &[f32]| o[start..start + ad].to_vec())
+            }
+            GoalDirection::Constant(v) => {
+                if v.len() != ad {
+                    return Err(config_err("goal_direction", v, "needs act_dim elements"));
+                }
+                let v = v.clone();
+                Box::new(move |_: &[f32]| v.clone())
+            }
+        }
+    };
+    let (kappa, decay) = (cfg.goal_bias, cfg.goal_bias_decay_steps.max(1));
+    let mut t = 0u64;
+    Ok(Some(Box::new(move |obs: &[f32], a: &mut [f32]| {
+        let w = kappa * (1.0 - t as f32 / decay as f32).max(0.0);
+        t += 1;
+        if w == 0.0 {
+            return;
+        }
+        let d = dir(obs);
+        let norm = d.iter().map(|x| x * x).sum::<f32>().sqrt();
+        if norm > 0.0 && norm.is_finite() {
+            for (ai, di) in a.iter_mut().zip(&d) {
+                *ai += w * di / norm;
+            }
+        }
+    })))
+}
+
+/// Trains ETGL-DDPG on `env`, evaluating on `eval_env`.
+pub fn train<E>(
+    config: &EtglConfig,
+    env: E,
+    eval_env: E,
+    opts: &TrainOptions,
+) -> Result<(Agent, TrainReport), AcError>
+where
+    E: Env<Obs = Vec<f32>, Action = Vec<f32>>,
+{
+    train_with_callbacks(config, env, eval_env, opts, &mut [])
+}
+
+/// [`train`] with callbacks.
+pub fn train_with_callbacks<E>(
+    config: &EtglConfig,
+    env: E,
+    eval_env: E,
+    opts: &TrainOptions,
+    callbacks: &mut [&mut dyn Callback],
+) -> Result<(Agent, TrainReport), AcError>
+where
+    E: Env<Obs = Vec<f32>, Action = Vec<f32>>,
+{
+    config.validate()?;
+    let spec = LoopSpec {
+        off: &config.ddpg.off,
+        replay: config.replay(),
+        nstep: NStep::new(config.n_step.n(), config.ddpg.off.gamma)?,
+        config,
+    };
+    let cfg = config.clone();
+    let make = move |od: usize, ad: usize| -> Result<ExplorationBias, AcError> {
+        Ok(goal_bias(&cfg, od, ad)?.unwrap_or_else(|| Box::new(|_: &[f32], _: &mut [f32]| {})))
+    };
+    train_with_ddpg_replay(
+        &config.ddpg,
+        &spec,
+        Some(Box::new(make)),
+        "etgl",
+        env,
+        eval_env,
+        opts,
+        callbacks,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ddpg::ddpg_target;
+    use crate::offpolicy::Buffer;
+    use crate::{Critic, common::actor_mlp};
+    use kestrel_nn::Tensor;
+    use kestrel_replay::{Batch, Transition};
+
+    /// Longest-n-step targets as ETGL uses them, through the GDRB: one successful episode
+    /// of 7 steps with rewards 1..7, terminal at the end. For the row at step t,
+    /// n = min(5, 7 − t), reward Σ_{k<n} γ^k r_{t+k}, discount γ^n (0 if the window
+    /// reaches the terminal), bootstrap state s_{t+n}; the DDPG target is then
+    /// `reward + discount · Q′(s_{t+n}, μ′(s_{t+n}))`, checked against a direct sum.
+    #[test]
+    fn longest_n_step_targets_through_gdrb() {
+        let gamma = 0.9f32;
+        let cfg = EtglConfig::default();
+        let mut buf = Buffer::new(&cfg.replay(), 100, 1, 1, NStep::new(5, gamma).unwrap()).unwrap();
+        let len = 7usize;
+        for t in 0..len {
+            buf.push(&Transition {
+                obs: &[t as f32],
+                action: &[0.1],
+                reward: (t + 1) as f32,
+                next_obs: &[(t + 1) as f32],
+                terminated: t == len - 1,
+                truncated: false,
+            })
+            .unwrap();
+        }
+        buf.end_episode(true, true);
+        let mut batch = Batch::new(64, 1, 1);
+        let mut rng = kestrel_core::seed::rng_from_seed(2);
+        buf.sample_into(&mut batch, &mut rng).unwrap();
+        let mut actor_t = actor_mlp(1, 1, &[4], 0).unwrap();
+        let mut critic_t = Critic::new(1, 1, &[4], 1).unwrap();
+        let bt = crate::common::BatchTensors::from_batch(&batch).unwrap();
+        let y = ddpg_target(&mut actor_t, &mut critic_t, &bt.s2, &bt.r, &bt.disc).unwrap();
+        let mut seen = [false; 7];
+        for i in 0..batch.len() {
+            let t = batch.obs_row(i)[0] as usize;
+            seen[t] = true;
+            let n = 5.min(len - t);
+            let ret: f32 = (0..n)
+                .map(|k| gamma.powi(k as i32) * (t + k + 1) as f32)
+                .sum();
+            let hits_terminal = t + n == len;
+            let disc = if hits_terminal {
+                0.0
+            } else {
+                gamma.powi(n as i32)
+            };
+            let s_n = (t + n) as f32;
+            assert_eq!(batch.n_steps()[i] as usize, n, "row t={t}");
+            assert!((batch.rewards()[i] - ret).abs() < 1e-4, "t={t}");
+            assert!((batch.discounts()[i] - disc).abs() < 1e-6, "t={t}");
+            assert_eq!(batch.next_obs_row(i), &[s_n]);
+            let s = Tensor::from_slice(&[1, 1], &[s_n]).unwrap();
+            let q = critic_t
+                .predict(&s, &actor_t.predict(&s).unwrap())
+                .unwrap()
+                .data()[0];
+            assert!((y.data()[i] - (ret + disc * q)).abs() < 1e-4, "t={t}");
+        }
+        assert!(seen.iter().all(|&s| s), "every step sampled: {seen:?}");
+    }
+
+    #[test]
+    fn goal_bias_decays_and_checks_its_range() {
+        let cfg = EtglConfig {
+            goal_direction: GoalDirection::ObsRange { start: 1 },
+            goal_bias: 0.5,
+            goal_bias_decay_steps: 2,
+            ..EtglConfig::default()
+        };
+        let mut f = goal_bias(&cfg, 3, 2).unwrap().unwrap();
+        let mut a = [0.0, 0.0];
+        f(&[9.0, 3.0, 4.0], &mut a);
+        assert!(
+            (a[0] - 0.3).abs() < 1e-6 && (a[1] - 0.4).abs() < 1e-6,
+            "{a:?}"
+        );
+        let mut a = [0.0, 0.0];
+        f(&[9.0, 3.0, 4.0], &mut a);
+        assert!((a[0] - 0.15).abs() < 1e-6, "half weight at t = 1: {a:?}");
+        let mut a = [0.0, 0.0];
+        f(&[9.0, 3.0, 4.0], &mut a);
+        assert_eq!(a, [0.0, 0.0]);
+        assert!(goal_bias(&cfg, 2, 2).is_err());
+    }
+}

@@ -1,0 +1,38 @@
+//! # kestrel-ac
+//!
+//! Off-policy actor-critic learners for continuous control, each in one file that reads
+//! top to bottom like its paper: [`ddpg`], [`td3`], [`itd3`], [`sd3`], [`etgl`] and [`sac`].
+//! All are trained by one shared loop ([`offpolicy`]) over any
+//! `E: Env<Obs = Vec<f32>, Action = Vec<f32>>` with a bounded box action space: actors output
+//! `tanh` values in `[-1, 1]` and [`ActionScaler`] maps them to the env's bounds.
+//!
+//! ```
+//! use kestrel_ac::{StopAtReturn, td3};
+//! use kestrel_core::TrainOptions;
+//!
+//! let mut cfg = td3::Td3Config::fast();
+//! cfg.off.learning_starts = 100;
+//! let opts = TrainOptions { total_steps: 300, eval_every: 300, eval_episodes: 1, ..TrainOptions::default() };
+//! let env = kestrel_classic::make_pendulum();
+//! let eval_env = kestrel_classic::make_pendulum();
+//! let (mut agent, report) = td3::train(&cfg, env, eval_env, &opts)?;
+//! assert_eq!(report.steps, 300);
+//! let a = agent.predict(&[1.0, 0.0, 0.0])?;
+//! assert!(a[0].abs() <= 2.0);
+//! # Ok::<(), kestrel_ac::AcError>(())
+//! ```
+#![warn(missing_docs)]
+
+pub mod agent;
+pub mod common;
+pub mod ddpg;
+pub mod etgl;
+pub mod itd3;
+pub mod offpolicy;
+pub mod sac;
+pub mod sd3;
+pub mod td3;
+
+pub use agent::{Agent, Policy};
+pub use common::{AcError, ActionScaler, Critic, Noise, NoiseConfig};
+pub use offpolicy::{OffPolicyConfig, StopAtReturn};
