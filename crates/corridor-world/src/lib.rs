@@ -7,6 +7,7 @@
 //! | `corridor-static` | [`CorridorStatic`] (`Action = usize`) | the thesis corridor (PAPERS.md §3), 6 discrete velocity actions |
 //! | `corridor-static-continuous` | [`CorridorStaticContinuous`] (`Action = Vec<f32>`) | the same, `v ∈ [-1, 1]³` m/s |
 //! | `corridor-dynamic` | [`CorridorDynamic`] (`Action = usize`) | moving cubes and squashed cylinders, 3 stacked frames; `corridor-dynamic-shuffled` shuffles the level order |
+//! | `tracking` | [`Tracking`] (`Action = usize`) | PAPERS.md §5: a 60 × 60 m arena, a moving ground target and the simulated detector |
 //! | `channel` | [`Channel`] (`Action = Vec<f32>`) | the I-TD3 obstacle channel (PAPERS.md §1), seed quadcopter under the PID attitude interface |
 //!
 //! Observations are flat `Vec<f32>` laid out as the env's `Space::Tuple` declares: the depth
@@ -47,6 +48,7 @@ pub mod dynamic;
 mod error;
 pub mod kinematics;
 pub mod scripted;
+pub mod tracking;
 pub mod viz;
 
 pub use channel::{CHANNEL_OBS_DIM, Channel, ChannelConfig, ChannelPart, ChannelRow};
@@ -57,6 +59,7 @@ pub use corridor::{
 pub use dynamic::{CorridorDynamic, DynamicConfig, MovingObstacle, MovingShape};
 pub use error::CorridorError;
 pub use kinematics::{FirstOrderVelocity, KinematicState};
+pub use tracking::{Detector, DetectorStats, Tracking};
 
 /// Names of the envs this crate provides with discrete actions (for a CLI registry).
 pub const DISCRETE_ENV_NAMES: [&str; 3] = [
@@ -73,6 +76,7 @@ pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
     match name {
         "corridor-static" => Some(Box::new(CorridorStatic::paper())),
         "corridor-dynamic" => Some(Box::new(CorridorDynamic::paper())),
+        "tracking" => Some(Box::new(Tracking::paper())),
         "corridor-dynamic-shuffled" => Some(Box::new(
             CorridorDynamic::new(DynamicConfig::default().with_shuffle(true))
                 .expect("the default config is valid"),
