@@ -112,61 +112,54 @@ pub(crate) fn matvec(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) 
     matvec_body::<false>(w, x, bias, y);
 }
 
-/// `y[o] = bias[o] + w[o, :] · x` for rows `o` in `rows`; 4 rows share each load of `x`.
+/// `y[o] = bias[o] + w[o, :] · x` for every row `o`; 8 rows share each load of `x`, and the
+/// last partial chunk of 16 uses masked loads (no scalar tail).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
 fn matvec_avx512(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
     use std::arch::x86_64::{
-        __m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_reduce_add_ps, _mm512_setzero_ps,
+        __m512, __mmask16, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_maskz_loadu_ps,
+        _mm512_reduce_add_ps, _mm512_setzero_ps,
     };
+    const R: usize = 8;
     let n = x.len();
     let rows = y.len();
     let body = n / 16 * 16;
+    let rem = n - body;
+    let mask: __mmask16 = ((1u32 << rem) - 1) as u16;
     let xp = x.as_ptr();
     let wp = w.as_ptr();
-    let tail = |o: usize, s: f32| -> f32 {
-        let mut s = s;
-        for i in body..n {
-            s = w[o * n + i].mul_add(x[i], s);
-        }
-        s + bias.map_or(0.0, |b| b[o])
-    };
     let mut o = 0;
-    while o + 4 <= rows {
-        let mut acc: [__m512; 4] = [_mm512_setzero_ps(); 4];
+    while o < rows {
+        let nr = (rows - o).min(R);
+        let mut acc: [__m512; R] = [_mm512_setzero_ps(); R];
         let mut i = 0;
         while i < body {
-            // SAFETY: i + 16 <= body <= n, and row o + r < rows, so every load is in bounds
-            // of x (len n) and w (len rows * n).
+            // SAFETY: i + 16 <= body <= n and o + r < rows, so every load is inside x (len n)
+            // and w (len rows * n).
             unsafe {
                 let xv = _mm512_loadu_ps(xp.add(i));
-                for (r, a) in acc.iter_mut().enumerate() {
+                for (r, a) in acc.iter_mut().enumerate().take(nr) {
                     *a = _mm512_fmadd_ps(_mm512_loadu_ps(wp.add((o + r) * n + i)), xv, *a);
                 }
             }
             i += 16;
         }
-        for (r, a) in acc.iter().enumerate() {
-            y[o + r] = tail(o + r, _mm512_reduce_add_ps(*a));
-        }
-        o += 4;
-    }
-    while o < rows {
-        let mut a = _mm512_setzero_ps();
-        let mut i = 0;
-        while i < body {
-            // SAFETY: as above.
+        if rem > 0 {
+            // SAFETY: the mask enables only the `rem` lanes at body..n, all inside the slices;
+            // masked-off lanes are not read.
             unsafe {
-                a = _mm512_fmadd_ps(
-                    _mm512_loadu_ps(wp.add(o * n + i)),
-                    _mm512_loadu_ps(xp.add(i)),
-                    a,
-                );
+                let xv = _mm512_maskz_loadu_ps(mask, xp.add(body));
+                for (r, a) in acc.iter_mut().enumerate().take(nr) {
+                    let wv = _mm512_maskz_loadu_ps(mask, wp.add((o + r) * n + body));
+                    *a = _mm512_fmadd_ps(wv, xv, *a);
+                }
             }
-            i += 16;
         }
-        y[o] = tail(o, _mm512_reduce_add_ps(a));
-        o += 1;
+        for (r, a) in acc.iter().enumerate().take(nr) {
+            y[o + r] = _mm512_reduce_add_ps(*a) + bias.map_or(0.0, |b| b[o + r]);
+        }
+        o += nr;
     }
 }
 
