@@ -1,7 +1,8 @@
-//! A full env step of `corridor-static` with its 150 x 150 depth observation.
+//! Full env steps: `corridor-static` with its 150 x 150 depth observation, `corridor-dynamic`
+//! with 3 stacked 150 x 150 frames, and `channel` (quadrotor + PID + 16-ray fan).
 use criterion::{Criterion, criterion_group, criterion_main};
 use kestrel_core::Env;
-use kestrel_corridor::CorridorStatic;
+use kestrel_corridor::{Channel, CorridorDynamic, CorridorStatic};
 
 fn bench(c: &mut Criterion) {
     let mut env = CorridorStatic::paper();
@@ -13,6 +14,30 @@ fn bench(c: &mut Criterion) {
             k += 1;
             let a = if k % 2 == 0 { 1 } else { 2 };
             let s = env.step(&a).expect("step");
+            if s.done() {
+                env.reset(None).expect("reset");
+            }
+            s.reward
+        });
+    });
+    let mut env = CorridorDynamic::paper();
+    env.reset(Some(0)).expect("reset");
+    c.bench_function("corridor_dynamic_step_3x150x150", |b| {
+        b.iter(|| {
+            k += 1;
+            let a = if k % 2 == 0 { 1 } else { 2 };
+            let s = env.step(&a).expect("step");
+            if s.done() {
+                env.reset(None).expect("reset");
+            }
+            s.reward
+        });
+    });
+    let mut env = Channel::paper();
+    env.reset(Some(0)).expect("reset");
+    c.bench_function("channel_step", |b| {
+        b.iter(|| {
+            let s = env.step(&vec![0.0, 0.0, 0.0, 0.0]).expect("step");
             if s.done() {
                 env.reset(None).expect("reset");
             }
