@@ -424,6 +424,25 @@ impl Tensor {
         })
     }
 
+    /// The adjoint of [`Tensor::gather_cols`]: a `[rows, cols]` tensor of zeros with
+    /// `out[i, idx[i]] = values[i]` (DQN: the gradient of the loss on Q(s, a) back onto all
+    /// Q-values). `values` holds one value per row.
+    pub fn scatter_cols(values: &Tensor, idx: &[usize], cols: usize) -> Result<Tensor> {
+        if values.len() != idx.len() {
+            return Err(shape_err("scatter_cols", &[idx.len(), 1], values.shape()));
+        }
+        let mut out = Tensor::zeros(&[idx.len(), cols]);
+        for (i, (&j, &v)) in idx.iter().zip(values.data()).enumerate() {
+            if j >= cols {
+                return Err(NnError::InvalidArgument(format!(
+                    "scatter_cols: index {j} at row {i} out of range for {cols} columns"
+                )));
+            }
+            out.data[i * cols + j] = v;
+        }
+        Ok(out)
+    }
+
     /// Concatenates along the feature axis: `[b, n1], [b, n2], ... -> [b, n1 + n2 + ...]`
     /// (the critic's `[state | action]` input). Every input must have the same batch size.
     pub fn concat_cols(parts: &[&Tensor]) -> Result<Tensor> {
@@ -572,5 +591,32 @@ impl Tensor {
                 value: self.data[index],
             }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gather_scatter_concat_split() {
+        let q = Tensor::from_rows(&[vec![1.0, 2.0, 3.0], vec![4.0, 5.0, 6.0]]).unwrap();
+        let g = q.gather_cols(&[2, 0]).unwrap();
+        assert_eq!(g.data(), &[3.0, 4.0]);
+        let s = Tensor::scatter_cols(&g, &[2, 0], 3).unwrap();
+        assert_eq!(s.data(), &[0.0, 0.0, 3.0, 4.0, 0.0, 0.0]);
+        assert!(Tensor::scatter_cols(&g, &[3, 0], 3).is_err());
+        assert!(q.gather_cols(&[0]).is_err());
+        let a = Tensor::from_rows(&[vec![7.0], vec![8.0]]).unwrap();
+        let c = Tensor::concat_cols(&[&q, &a]).unwrap();
+        assert_eq!(c.row(1), &[4.0, 5.0, 6.0, 8.0]);
+        let parts = c.split_cols(&[3, 1]).unwrap();
+        assert_eq!(parts[0], q);
+        assert_eq!(parts[1], a);
+        assert!(c.split_cols(&[3, 2]).is_err());
+        assert_eq!(q.argmax_rows(), vec![2, 2]);
+        assert_eq!(q.sum_rows().data(), &[5.0, 7.0, 9.0]);
+        assert_eq!(q.max_rows().data(), &[3.0, 6.0]);
+        assert_eq!(q.transpose().unwrap().row(0), &[1.0, 4.0]);
     }
 }
