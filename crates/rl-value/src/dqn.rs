@@ -523,10 +523,13 @@ impl DqnAgent {
 
         // 1. The TD target y (no gradient flows through it).
         let q_next_target = self.target.predict(&next_obs)?;
+        // (`max` would silently skip a NaN, so the Q-values are checked before the max.)
+        check_finite(&q_next_target, "target-network Q-values", step)?;
         let y = match self.config.target {
             TargetRule::Dqn => dqn_target(batch.rewards(), batch.discounts(), &q_next_target)?,
             TargetRule::Double => {
                 let q_next_online = self.q.predict(&next_obs)?;
+                check_finite(&q_next_online, "online Q-values of s'", step)?;
                 double_dqn_target(
                     batch.rewards(),
                     batch.discounts(),
@@ -705,6 +708,13 @@ impl DqnAgent {
     /// Loads an agent written by [`DqnAgent::save`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ValueError> {
         Self::from_checkpoint(&Checkpoint::load(path)?)
+    }
+}
+
+fn check_finite(t: &Tensor, what: &'static str, step: u64) -> Result<(), ValueError> {
+    match t.data().iter().find(|v| !v.is_finite()) {
+        Some(&value) => Err(ValueError::NonFinite { what, step, value }),
+        None => Ok(()),
     }
 }
 

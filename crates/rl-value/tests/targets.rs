@@ -260,3 +260,43 @@ fn per_weights_scale_each_samples_gradient() {
     let i0 = rows.iter().position(|&s| s == 0).unwrap();
     assert!((buf.priority(0).unwrap() - f64::from(td[i0].abs())).abs() < 1e-5);
 }
+
+#[test]
+fn a_nan_in_training_is_an_error_naming_the_step() {
+    let online = linear_q(&[&[1.0], &[0.0]], &[0.0; 2]);
+    let target = linear_q(&[&[f32::NAN], &[0.0]], &[0.0; 2]);
+    let steps = vec![(vec![1.0], 0, 1.0, vec![2.0], false, false)];
+    let mut buf = buffer_with(1, NStep::new(1, 0.9).unwrap(), &steps);
+    let mut batch = Batch::new(2, 1, 1);
+    buf.sample_into(&mut batch, &mut ChaCha8Rng::seed_from_u64(0))
+        .unwrap();
+    let mut a = agent(TargetRule::Dqn, TdLoss::Mse, online, target);
+    let err = a.update(&batch, &mut Vec::new(), 1234).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("target-network Q-values") && msg.contains("1234"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn bad_configs_and_inputs_are_errors() {
+    let obs = kestrel_core::Space::uniform_box(2, -1.0, 1.0).unwrap();
+    let act = kestrel_core::Space::Discrete(3);
+    let mut c = DqnConfig::default();
+    c.gamma = 1.5;
+    let e = DqnAgent::new(&c, &obs, &act, 0).unwrap_err().to_string();
+    assert!(e.contains("gamma"), "{e}");
+    let mut c = DqnConfig::default();
+    c.batch_size = 0;
+    assert!(DqnAgent::new(&c, &obs, &act, 0).is_err());
+    let cont = kestrel_core::Space::uniform_box(1, -1.0, 1.0).unwrap();
+    assert!(DqnAgent::new(&DqnConfig::default(), &obs, &cont, 0).is_err());
+    let mut c = DqnConfig::default();
+    c.net.hidden = vec![8];
+    let mut a = DqnAgent::new(&c, &obs, &act, 0).unwrap();
+    assert!(a.predict(&[0.0]).is_err());
+    assert!(a.predict(&[0.0, f32::NAN]).is_err());
+    assert!(a.act(&[0.0, 0.5], 1.0).unwrap() < 3);
+    assert!(DqnAgent::load("/nonexistent/agent.safetensors").is_err());
+}
