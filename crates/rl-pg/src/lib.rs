@@ -45,7 +45,7 @@
 //!
 //! - GAE (Schulman et al. 2016, eq. 16): `Â_t = Σ_l (γλ)^l δ_{t+l}`,
 //!   `δ_t = r_t + γ V(s_{t+1}) − V(s_t)`; terminals do not bootstrap, truncations bootstrap
-//!   from the stored final observation ([`gae`]).
+//!   from the stored final observation ([`gae()`](fn@gae)).
 //! - PPO (Schulman et al. 2017, eq. 7): `L^CLIP = E[min(r Â, clip(r, 1−ε, 1+ε) Â)]`, and the
 //!   combined objective of eq. 9 `L^CLIP − c1 L^VF + c2 H` ([`ppo`]).
 //! - TRPO (Schulman et al. 2015): maximize `E[r Â]` subject to `E[KL(π_old ‖ π)] ≤ δ`; the
