@@ -10,6 +10,13 @@
 //! | kestrel-classic | [`classic`] | Pendulum-v1, CartPole-v1, MountainCarContinuous-v0 (gymnasium-exact) |
 //! | kestrel-quad | [`quad`] | 6-DOF quadrotor, RK4, cascaded PID, quad-target and Crazyflie hover tasks |
 //! | kestrel-di | [`di`] | 2-D/3-D double integrator, the four kinodynamic scenarios |
+//! | kestrel-raycast | [`raycast`] | depth camera, analytic ray casts, swept spheres, BVH scenes |
+//! | kestrel-corridor | [`corridor`] | thesis corridor, dynamic corridor, I-TD3 channel, tracking arena |
+//! | kestrel-nn | [`nn`] | tensors, layers, conv, losses, Adam, PyTorch-compatible checkpoints |
+//! | kestrel-replay | [`replay`] | uniform, prioritized, dual-goal and n-step replay |
+//! | kestrel-value | [`value`] | DQN, Double DQN |
+//! | kestrel-ac | [`ac`] | DDPG, TD3, I-TD3, SD3, ETGL-DDPG, SAC |
+//! | kestrel-pg | [`pg`] | PPO, TRPO, GAE |
 //!
 //! ```
 //! use kestrel::registry;
@@ -21,9 +28,17 @@
 //! ```
 #![warn(missing_docs)]
 
+pub use kestrel_ac as ac;
 pub use kestrel_classic as classic;
 pub use kestrel_core as core;
+pub use kestrel_corridor as corridor;
 pub use kestrel_di as di;
+pub use kestrel_nn as nn;
+pub use kestrel_pg as pg;
 pub use kestrel_quad as quad;
+pub use kestrel_raycast as raycast;
+pub use kestrel_replay as replay;
+pub use kestrel_value as value;
 
 pub mod registry;
+pub mod train;

@@ -1,10 +1,12 @@
 //! The `kestrel` command-line tool.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 use kestrel::registry::{self, describe_space, envs, make_env};
+use kestrel::train::{TrainOutcome, TrainRequest};
 
 /// Reinforcement learning for drones: simulators, learners and paper reproductions.
 #[derive(Debug, Parser)]
@@ -26,6 +28,39 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Train an algorithm on an environment, printing a line per evaluation.
+    Train {
+        /// The env's registered name (see `kestrel list`).
+        #[arg(long)]
+        env: String,
+        /// The algorithm: dqn, ddqn, ddpg, td3, itd3, sd3, etgl, sac, ppo, trpo.
+        #[arg(long)]
+        algo: String,
+        /// A named preset of the algorithm's config (`default` = paper/author values).
+        #[arg(long, default_value = "default")]
+        preset: String,
+        /// A TOML file holding the whole config (see --print-config); overrides --preset.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Root seed of the run.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Env steps to train for.
+        #[arg(long, default_value_t = 100_000)]
+        steps: u64,
+        /// Evaluate every this many steps.
+        #[arg(long, default_value_t = 5_000)]
+        eval_every: u64,
+        /// Episodes per evaluation.
+        #[arg(long, default_value_t = 10)]
+        eval_episodes: usize,
+        /// Run directory (config, progress.csv, eval.csv, checkpoints).
+        #[arg(long)]
+        run_dir: Option<PathBuf>,
+        /// Print the config as TOML and exit.
+        #[arg(long)]
+        print_config: bool,
+    },
     /// Measure an environment's steps per second with random actions.
     BenchEnv {
         /// The env's registered name.
@@ -44,6 +79,37 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Some(Command::List) => list(),
         Some(Command::CheckEnv { name, seed }) => check(&name, seed),
+        Some(Command::Train {
+            env,
+            algo,
+            preset,
+            config,
+            seed,
+            steps,
+            eval_every,
+            eval_episodes,
+            run_dir,
+            print_config,
+        }) => {
+            let opts = kestrel::core::TrainOptions {
+                total_steps: steps,
+                seed,
+                eval_every,
+                eval_episodes,
+                run_dir,
+                checkpoint_every: 0,
+                verbose: true,
+            };
+            let req = TrainRequest {
+                env,
+                algo,
+                preset,
+                config,
+                opts,
+                print_config,
+            };
+            train(&req)
+        }
         Some(Command::BenchEnv { name, steps, seed }) => {
             bench(&name, steps, seed, Duration::from_secs(3600))
         }
@@ -74,6 +140,27 @@ fn list() -> CliResult {
             describe_space(env.action_space()),
             entry.description
         );
+    }
+    Ok(())
+}
+
+fn train(req: &TrainRequest) -> CliResult {
+    match kestrel::train::run(req).map_err(|e| e.to_string())? {
+        TrainOutcome::Config(toml) => print!("{toml}"),
+        TrainOutcome::Trained(report) => {
+            println!(
+                "trained {} on {} (seed {}): {} steps, {} episodes in {:.1} s",
+                req.algo, req.env, req.opts.seed, report.steps, report.episodes, report.wall_time
+            );
+            if let Some(e) = report.last_eval() {
+                println!(
+                    "final evaluation: mean return {:.2} ± {:.2} over {} episodes",
+                    e.mean_return,
+                    e.std_return,
+                    e.returns.len()
+                );
+            }
+        }
     }
     Ok(())
 }

@@ -208,6 +208,58 @@ pub fn envs() -> Vec<EnvEntry> {
             make: |_| Ok(continuous(kestrel_quad::CrazyflieHoverEnv::standard())),
         },
     ];
+    let corridor: [(&'static str, &'static str, bool); 6] = [
+        (
+            "corridor-static",
+            "thesis corridor, 4 lattice levels, 150x150 depth + state, 6 actions",
+            true,
+        ),
+        (
+            "corridor-static-continuous",
+            "thesis corridor, 150x150 depth + state, velocity in [-1, 1]^3",
+            false,
+        ),
+        (
+            "corridor-dynamic",
+            "thesis corridor with moving obstacles, 3 stacked depth frames, 6 actions",
+            true,
+        ),
+        (
+            "corridor-dynamic-shuffled",
+            "dynamic corridor, test layout with shuffled levels",
+            true,
+        ),
+        (
+            "channel",
+            "I-TD3 narrow obstacle channel, quadrotor under PID attitude control",
+            false,
+        ),
+        (
+            "tracking",
+            "60x60 m arena, moving ground target seen through a simulated detector",
+            true,
+        ),
+    ];
+    for (name, description, discrete) in corridor {
+        let make: fn(&str) -> Result<AnyEnv, EnvError> = if discrete {
+            |n| {
+                kestrel_corridor::make_discrete_env(n)
+                    .map(AnyEnv::Discrete)
+                    .ok_or_else(|| EnvError::Config(format!("no corridor env {n}")))
+            }
+        } else {
+            |n| {
+                kestrel_corridor::make_continuous_env(n)
+                    .map(AnyEnv::Continuous)
+                    .ok_or_else(|| EnvError::Config(format!("no corridor env {n}")))
+            }
+        };
+        all.push(EnvEntry {
+            name,
+            description,
+            make,
+        });
+    }
     for (name, description) in kestrel_di::registry::ENV_DESCRIPTIONS {
         let make: fn(&str) -> Result<AnyEnv, EnvError> = if name.ends_with("-cont") {
             |n| {

@@ -1,0 +1,375 @@
+//! `kestrel train`: any registered algorithm on any registered env of the right kind.
+//!
+//! The config is the algorithm's `Default` (paper or author values), a named preset, or a
+//! TOML file holding the whole config (write one with `--print-config`).
+
+use std::path::PathBuf;
+
+use kestrel_core::vector::{Execution, VecEnv};
+use kestrel_core::{DynContinuousEnv, DynDiscreteEnv, TrainOptions, TrainReport};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::registry::{AnyEnv, make_env};
+
+/// The algorithms `kestrel train` knows, with the action kinds they accept.
+pub const ALGOS: [(&str, &str); 10] = [
+    ("dqn", "discrete"),
+    ("ddqn", "discrete"),
+    ("ddpg", "continuous"),
+    ("td3", "continuous"),
+    ("itd3", "continuous"),
+    ("sd3", "continuous"),
+    ("etgl", "continuous"),
+    ("sac", "continuous"),
+    ("ppo", "discrete or continuous"),
+    ("trpo", "discrete or continuous"),
+];
+
+/// What to train.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainRequest {
+    /// Registered env name.
+    pub env: String,
+    /// Algorithm name (see [`ALGOS`]).
+    pub algo: String,
+    /// Named preset of the algorithm's config (`default` for the paper/author values).
+    pub preset: String,
+    /// A TOML file with the whole config; overrides `preset`.
+    pub config: Option<PathBuf>,
+    /// Budget, seed, evaluation and run directory.
+    pub opts: TrainOptions,
+    /// Print the config as TOML instead of training.
+    pub print_config: bool,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TrainOutcome {
+    /// The run's report.
+    Trained(TrainReport),
+    /// The config, as TOML (`--print-config`).
+    Config(String),
+}
+
+type BoxError = Box<dyn std::error::Error + Send + Sync>;
+
+fn unknown_preset(algo: &str, preset: &str, known: &[&str]) -> BoxError {
+    format!(
+        "algorithm `{algo}` has no preset `{preset}`; presets: {}",
+        known.join(", ")
+    )
+    .into()
+}
+
+/// Picks the config: the TOML file if given, else the named preset.
+fn pick<C: DeserializeOwned + Serialize>(
+    req: &TrainRequest,
+    presets: &[(&str, fn() -> C)],
+) -> Result<C, BoxError> {
+    if let Some(path) = &req.config {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("read {}: {e}", path.display()))?;
+        return toml::from_str(&text).map_err(|e| format!("config {}: {e}", path.display()).into());
+    }
+    let names: Vec<&str> = presets.iter().map(|p| p.0).collect();
+    presets
+        .iter()
+        .find(|p| p.0 == req.preset)
+        .map(|p| (p.1)())
+        .ok_or_else(|| unknown_preset(&req.algo, &req.preset, &names))
+}
+
+fn to_toml<C: Serialize>(c: &C) -> Result<TrainOutcome, BoxError> {
+    Ok(TrainOutcome::Config(toml::to_string_pretty(c)?))
+}
+
+fn discrete_pair(name: &str) -> Result<(DynDiscreteEnv, DynDiscreteEnv), BoxError> {
+    match (make_env(name)?, make_env(name)?) {
+        (AnyEnv::Discrete(a), AnyEnv::Discrete(b)) => Ok((a, b)),
+        _ => Err(format!("env `{name}` has continuous actions").into()),
+    }
+}
+
+fn continuous_pair(name: &str) -> Result<(DynContinuousEnv, DynContinuousEnv), BoxError> {
+    match (make_env(name)?, make_env(name)?) {
+        (AnyEnv::Continuous(a), AnyEnv::Continuous(b)) => Ok((a, b)),
+        _ => Err(format!("env `{name}` has discrete actions").into()),
+    }
+}
+
+/// Runs one training request.
+pub fn run(req: &TrainRequest) -> Result<TrainOutcome, BoxError> {
+    match req.algo.as_str() {
+        "dqn" | "ddqn" => train_value(req),
+        "ddpg" | "td3" | "itd3" | "sd3" | "etgl" | "sac" => train_ac(req),
+        "ppo" | "trpo" => train_pg(req),
+        other => {
+            let known: Vec<&str> = ALGOS.iter().map(|a| a.0).collect();
+            Err(format!("unknown algorithm `{other}`; known: {}", known.join(", ")).into())
+        }
+    }
+}
+
+fn train_value(req: &TrainRequest) -> Result<TrainOutcome, BoxError> {
+    use kestrel_value::{DqnConfig, ddqn, dqn};
+    let config: DqnConfig = pick(
+        req,
+        &[
+            ("default", DqnConfig::default),
+            ("corridor", DqnConfig::corridor),
+            ("kinodynamic", DqnConfig::kinodynamic),
+            ("tracking", DqnConfig::tracking),
+            ("cartpole", DqnConfig::cartpole),
+        ],
+    )?;
+    if req.print_config {
+        return to_toml(&config);
+    }
+    let (env, eval_env) = discrete_pair(&req.env)?;
+    let (_, report) = if req.algo == "ddqn" {
+        ddqn::train(&config, env, eval_env, &req.opts)?
+    } else {
+        dqn::train(&config, env, eval_env, &req.opts)?
+    };
+    Ok(TrainOutcome::Trained(report))
+}
+
+fn train_ac(req: &TrainRequest) -> Result<TrainOutcome, BoxError> {
+    use kestrel_ac::{ddpg, etgl, itd3, sac, sd3, td3};
+    macro_rules! go {
+        ($module:ident, $config:ty, $presets:expr) => {{
+            let config: $config = pick(req, $presets)?;
+            if req.print_config {
+                return to_toml(&config);
+            }
+            let (env, eval_env) = continuous_pair(&req.env)?;
+            let (_, report) = $module::train(&config, env, eval_env, &req.opts)?;
+            Ok(TrainOutcome::Trained(report))
+        }};
+    }
+    match req.algo.as_str() {
+        "ddpg" => go!(
+            ddpg,
+            ddpg::DdpgConfig,
+            &[
+                ("default", ddpg::DdpgConfig::default),
+                ("fast", ddpg::DdpgConfig::fast),
+                ("etgl-paper", ddpg::DdpgConfig::etgl_paper),
+                ("tracking-paper", ddpg::DdpgConfig::tracking_paper),
+            ]
+        ),
+        "td3" => go!(
+            td3,
+            td3::Td3Config,
+            &[
+                ("default", td3::Td3Config::default),
+                ("fast", td3::Td3Config::fast),
+                ("etgl-paper", td3::Td3Config::etgl_paper),
+            ]
+        ),
+        "itd3" => go!(
+            itd3,
+            itd3::Itd3Config,
+            &[("default", itd3::Itd3Config::default)]
+        ),
+        "sd3" => go!(
+            sd3,
+            sd3::Sd3Config,
+            &[
+                ("default", sd3::Sd3Config::default),
+                ("fast", sd3::Sd3Config::fast),
+                ("etgl-paper", sd3::Sd3Config::etgl_paper),
+            ]
+        ),
+        "etgl" => go!(
+            etgl,
+            etgl::EtglConfig,
+            &[
+                ("default", etgl::EtglConfig::default),
+                ("fast", etgl::EtglConfig::fast),
+                ("one-step", etgl::EtglConfig::one_step),
+                ("without-dual-buffer", etgl::EtglConfig::without_dual_buffer),
+            ]
+        ),
+        _ => go!(
+            sac,
+            sac::SacConfig,
+            &[
+                ("default", sac::SacConfig::default),
+                ("fast", sac::SacConfig::fast),
+                ("etgl-paper", sac::SacConfig::etgl_paper),
+                ("tracking-paper", sac::SacConfig::tracking_paper),
+            ]
+        ),
+    }
+}
+
+/// `n` copies of a registered env, stepped sequentially (runs are parallel across seeds).
+fn vec_env<E: kestrel_core::Env>(
+    n: usize,
+    make: impl Fn() -> Result<E, BoxError>,
+) -> Result<VecEnv<E>, BoxError> {
+    let envs = (0..n).map(|_| make()).collect::<Result<Vec<_>, _>>()?;
+    Ok(VecEnv::new(envs, Execution::Sequential)?)
+}
+
+fn train_pg(req: &TrainRequest) -> Result<TrainOutcome, BoxError> {
+    use kestrel_pg::{PpoConfig, TrpoConfig, ppo, trpo};
+    let kind = make_env(&req.env)?;
+    let discrete = matches!(kind, AnyEnv::Discrete(_));
+    macro_rules! go {
+        ($module:ident, $config:expr) => {{
+            let config = $config;
+            if req.print_config {
+                return to_toml(&config);
+            }
+            let n = config.n_envs.max(1);
+            let report = if discrete {
+                let venv = vec_env(n, || discrete_pair(&req.env).map(|p| p.0))?;
+                let (_, eval_env) = discrete_pair(&req.env)?;
+                $module::train_vec(
+                    &config,
+                    venv,
+                    eval_env,
+                    &req.opts,
+                    &mut kestrel_pg::NoCallback,
+                )?
+                .1
+            } else {
+                let venv = vec_env(n, || continuous_pair(&req.env).map(|p| p.0))?;
+                let (_, eval_env) = continuous_pair(&req.env)?;
+                $module::train_vec(
+                    &config,
+                    venv,
+                    eval_env,
+                    &req.opts,
+                    &mut kestrel_pg::NoCallback,
+                )?
+                .1
+            };
+            Ok(TrainOutcome::Trained(report))
+        }};
+    }
+    if req.algo == "ppo" {
+        go!(
+            ppo,
+            pick::<PpoConfig>(
+                req,
+                &[
+                    ("default", PpoConfig::default),
+                    ("corridor", PpoConfig::corridor),
+                    ("cartpole", PpoConfig::cartpole),
+                    ("pendulum", PpoConfig::pendulum),
+                ],
+            )?
+        )
+    } else {
+        go!(
+            trpo,
+            pick::<TrpoConfig>(
+                req,
+                &[
+                    ("default", TrpoConfig::default),
+                    ("corridor", TrpoConfig::corridor),
+                    ("cartpole", TrpoConfig::cartpole)
+                ],
+            )?
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn request(env: &str, algo: &str) -> TrainRequest {
+        TrainRequest {
+            env: env.into(),
+            algo: algo.into(),
+            preset: "default".into(),
+            config: None,
+            opts: TrainOptions {
+                total_steps: 600,
+                eval_every: 0,
+                eval_episodes: 1,
+                ..TrainOptions::default()
+            },
+            print_config: true,
+        }
+    }
+
+    #[test]
+    fn every_config_round_trips_through_a_toml_file() {
+        let dir = tempfile::tempdir().unwrap();
+        for (algo, kind) in ALGOS {
+            let env = if kind == "discrete" {
+                "cartpole"
+            } else {
+                "pendulum"
+            };
+            let mut req = request(env, algo);
+            let TrainOutcome::Config(first) = run(&req).unwrap() else {
+                panic!("{algo}: no config")
+            };
+            let path = dir.path().join(format!("{algo}.toml"));
+            std::fs::write(&path, &first).unwrap();
+            req.config = Some(path);
+            let TrainOutcome::Config(second) = run(&req).unwrap() else {
+                panic!("{algo}: no config")
+            };
+            assert_eq!(first, second, "{algo}");
+        }
+    }
+
+    #[test]
+    fn mismatched_kinds_and_unknown_names_are_errors() {
+        let mut req = request("pendulum", "dqn");
+        req.print_config = false;
+        assert!(
+            run(&req)
+                .unwrap_err()
+                .to_string()
+                .contains("continuous actions")
+        );
+        let mut req = request("cartpole", "td3");
+        req.print_config = false;
+        assert!(
+            run(&req)
+                .unwrap_err()
+                .to_string()
+                .contains("discrete actions")
+        );
+        assert!(
+            run(&request("cartpole", "a2c"))
+                .unwrap_err()
+                .to_string()
+                .contains("unknown algorithm")
+        );
+        let mut req = request("cartpole", "dqn");
+        req.preset = "nope".into();
+        assert!(
+            run(&req)
+                .unwrap_err()
+                .to_string()
+                .contains("presets: default")
+        );
+    }
+
+    #[test]
+    fn short_runs_train_through_the_registry() {
+        for (env, algo, preset) in [
+            ("cartpole", "dqn", "cartpole"),
+            ("cartpole", "ppo", "cartpole"),
+            ("pendulum", "td3", "fast"),
+        ] {
+            let mut req = request(env, algo);
+            req.preset = preset.into();
+            req.print_config = false;
+            let TrainOutcome::Trained(report) = run(&req).unwrap() else {
+                panic!("{algo}: not trained")
+            };
+            assert!(report.steps >= 600, "{algo}: {} steps", report.steps);
+        }
+    }
+}
