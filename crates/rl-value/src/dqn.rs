@@ -1148,14 +1148,21 @@ where
                     run.log_eval(&rec)?;
                 }
                 if self.opts.verbose {
+                    // No loss exists before the first update (learning_starts).
+                    let loss = f32::from_bits(self.s.last_loss_bits);
+                    let loss = if loss.is_nan() {
+                        "-".to_string()
+                    } else {
+                        format!("{loss:.4}")
+                    };
                     println!(
-                        "step {step:>8}  eval return {:>9.2} ± {:<8.2} len {:>6.1}{}  loss {:.4}  eps {:.3}",
+                        "step {step:>8}  eval return {:>9.2} ± {:<8.2} len {:>6.1}{}  loss {}  eps {:.3}",
                         rec.mean_return,
                         rec.std_return,
                         rec.mean_length,
                         rec.success_rate
                             .map_or_else(String::new, |s| format!("  success {:.0}%", 100.0 * s)),
-                        f32::from_bits(self.s.last_loss_bits),
+                        loss,
                         cfg.exploration.value(step, self.opts.total_steps),
                     );
                 }
