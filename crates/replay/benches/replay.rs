@@ -207,6 +207,27 @@ fn bench_trees(c: &mut Criterion) {
             }
         });
     });
+    // The batched calls `Prioritized` makes, apart (diagnostics).
+    let mut us = vec![0.0f64; BATCH];
+    let mut idx = vec![0usize; BATCH];
+    c.bench_function("sumtree8_find_many64_1e6", |b| {
+        b.iter(|| {
+            for (k, u) in us.iter_mut().enumerate() {
+                *u = (k as f64 + rng.random::<f64>()) * total / BATCH as f64;
+            }
+            kt.find_many(&mut us, &mut idx).unwrap();
+            black_box(idx[0])
+        });
+    });
+    let vals: Vec<f64> = (0..BATCH).map(|_| rng.random_range(0.1..2.0)).collect();
+    c.bench_function("sumtree8_set_many64_1e6", |b| {
+        b.iter(|| {
+            for i in &mut idx {
+                *i = rng.random_range(0..CAP);
+            }
+            kt.set_many(&idx, &vals).unwrap();
+        });
+    });
     c.bench_function("sumtree2_find64_set64_1e6", |b| {
         b.iter(|| {
             for k in 0..BATCH {

@@ -272,13 +272,16 @@ pub(crate) fn read_storage(r: &mut Reader<'_>) -> Result<Storage, ReplayError> {
     }
     let mut rewards = vec![0.0f32; len];
     r.f32s_into(&mut rewards, "rewards")?;
-    for (i, m) in s.meta.iter_mut().enumerate() {
-        m.reward = rewards[i];
-        m.terminated = r.bool()?;
-        m.truncated = r.bool()?;
-        m.episode = r.u64()?;
-        m.step = r.u32()?;
-        m.stamp = r.u64()?;
+    for (i, &reward) in rewards.iter().enumerate() {
+        let m = Meta {
+            reward,
+            terminated: r.bool()?,
+            truncated: r.bool()?,
+            episode: r.u64()?,
+            step: r.u32()?,
+            stamp: r.u64()?,
+        };
+        s.put_meta(i, m);
         if m.stamp >= next_stamp {
             return Err(corrupt(format!(
                 "slot {i}: stamp {} from the future",

@@ -180,6 +180,7 @@ impl PerIndex {
         // min tree) or over this batch. The max weight (N·P_min)^-β belongs to it, and
         // w_i / max_j w_j = (N·P(i))^-β / (N·P_min)^-β = (p_min / p_i)^β, computed as a
         // ratio so that no power of a tiny probability overflows.
+        s.prefetch_rows(&batch.indices[start..end], nstep);
         let mut p_norm = p_min;
         for row in start..end {
             let p = self.sum.get(batch.indices[row]).unwrap_or(p_min);
@@ -188,14 +189,14 @@ impl PerIndex {
                 p_norm = p;
             }
         }
-        s.gather_rows(batch, start, end, nstep, part);
         // The weights are f32, so the power is taken in f32 (a ratio in (0, 1] to a
         // power in [0, 1]: within a few f32 ulps of the f64 result, at less than half
-        // the cost of an f64 `pow`).
+        // the cost of an f64 `pow`). This runs while the records arrive.
         let beta = beta as f32;
         for row in start..end {
             batch.weights[row] = ((p_norm / batch.scratch[row]) as f32).powf(beta);
         }
+        s.fill_rows(batch, start, end, nstep, part);
         Ok(())
     }
 

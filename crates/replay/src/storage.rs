@@ -126,6 +126,35 @@ pub(crate) fn prefetch_line(p: *const u8) {
     let _ = p;
 }
 
+/// `dst.copy_from_slice(src)` for the short rows of a batch, inline: 16-float blocks,
+/// then the tail. A `memcpy` call per row (three per sampled transition) measured
+/// 7% of `per_sample64_update64_1e6`.
+#[inline]
+fn copy_row(dst: &mut [f32], src: &[f32]) {
+    debug_assert_eq!(dst.len(), src.len());
+    let mut d = dst.chunks_exact_mut(16);
+    let mut s = src.chunks_exact(16);
+    for (d, s) in (&mut d).zip(&mut s) {
+        let s: &[f32; 16] = s.try_into().unwrap_or(&[0.0; 16]);
+        d.copy_from_slice(s);
+    }
+    for (d, s) in d.into_remainder().iter_mut().zip(s.remainder()) {
+        *d = *s;
+    }
+}
+
+/// A cache prefetch hint for the line holding `p`, into L2 (`prefetcht2`).
+#[inline]
+pub(crate) fn prefetch_line_l2(p: *const u8) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: as in `prefetch_line`: a hint, never a fault, whatever the address.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T2 }>(p.cast());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}
+
 /// Prefetches every cache line of a slice.
 #[inline]
 fn prefetch_slice(col: &[f32]) {
@@ -222,11 +251,15 @@ const LINE: usize = 16;
 #[repr(C, align(64))]
 struct Line([f32; LINE]);
 
-/// Floats per stored record: `obs | action | next_obs`, padded to whole cache lines when
-/// the padding costs at most 1/8 of the record (obs 36, act 4: 76 → 80 floats, 5 lines),
-/// so that a record starts on a line and touches no more lines than it must.
+/// Floats of hot bookkeeping at the end of every record: reward, the two flags, and the
+/// generation stamp as two 32-bit halves (bit patterns, never used as numbers).
+const HOT: usize = 4;
+
+/// Floats per stored record: `obs | action | next_obs | hot`, padded to whole cache lines
+/// when the padding costs at most 1/8 of the record (obs 36, act 4: 80 floats, exactly 5
+/// lines), so that a record starts on a line and touches no more lines than it must.
 fn record_stride(cfg: &ReplayConfig) -> usize {
-    let raw = 2 * cfg.obs_dim + cfg.act_dim;
+    let raw = 2 * cfg.obs_dim + cfg.act_dim + HOT;
     let padded = raw.div_ceil(LINE) * LINE;
     if (padded - raw) * 8 <= raw {
         padded
@@ -237,11 +270,11 @@ fn record_stride(cfg: &ReplayConfig) -> usize {
 
 /// Fixed-capacity ring of transitions, stored row-major.
 ///
-/// Slot `s` keeps `obs | action | next_obs` contiguously (one record, padded to whole
-/// cache lines when that is cheap), so a sampled row is a few adjacent cache lines in
-/// one page rather than a line in each of several columns. Every slot also keeps an
-/// episode id, the step in the episode and a generation stamp (the global push counter)
-/// in a separate array. Two slots are consecutive steps of one stream exactly when
+/// Slot `s` keeps `obs | action | next_obs | reward, flags, stamp` contiguously (one
+/// record, padded to whole cache lines when that is cheap), so a one-step sample is a
+/// few adjacent cache lines in one page and nothing else. Every slot also keeps its full
+/// bookkeeping (reward, flags, episode id, step in the episode and generation stamp, the
+/// global push counter) in a separate, compact meta array, which n-step windows walk. Two slots are consecutive steps of one stream exactly when
 /// their stamps differ by one and their episode ids agree, which is how n-step targets
 /// avoid crossing episode boundaries and the write head.
 #[derive(Debug, Clone, PartialEq)]
@@ -347,6 +380,40 @@ impl Storage {
         r[od + ad..].copy_from_slice(next);
     }
 
+    /// Sets the meta of `slot` (which must exist in both arrays) and its hot copy in the
+    /// record.
+    #[inline]
+    pub(crate) fn put_meta(&mut self, slot: usize, m: Meta) {
+        self.meta[slot] = m;
+        self.write_hot(slot);
+    }
+
+    /// Copies reward, flags and stamp of `meta[slot]` into the record's hot floats.
+    #[inline]
+    fn write_hot(&mut self, slot: usize) {
+        let m = self.meta[slot];
+        let o = slot * self.stride + 2 * self.cfg.obs_dim + self.cfg.act_dim;
+        let flags = u32::from(m.terminated) | (u32::from(m.truncated) << 1);
+        let hot = [
+            m.reward,
+            f32::from_bits(flags),
+            f32::from_bits(m.stamp as u32),
+            f32::from_bits((m.stamp >> 32) as u32),
+        ];
+        self.floats_mut()[o..o + HOT].copy_from_slice(&hot);
+    }
+
+    /// Reward, terminated, truncated and stamp of `slot`, read from its record (the
+    /// lines a sample fetches anyway), equal to those of `meta[slot]`.
+    #[inline]
+    fn read_hot(&self, slot: usize) -> (f32, bool, bool, u64) {
+        let o = slot * self.stride + 2 * self.cfg.obs_dim + self.cfg.act_dim;
+        let h = &self.floats()[o..o + HOT];
+        let flags = h[1].to_bits();
+        let stamp = u64::from(h[2].to_bits()) | (u64::from(h[3].to_bits()) << 32);
+        (h[0], flags & 1 != 0, flags & 2 != 0, stamp)
+    }
+
     /// Makes sure the records of slots `0..slots` exist (zero-filled lines).
     #[inline]
     pub(crate) fn grow_to(&mut self, slots: usize) {
@@ -427,8 +494,9 @@ impl Storage {
         if s == self.meta.len() {
             // Still filling: the arrays grow inside their reserved capacity.
             self.meta.push(meta);
+            self.write_hot(s);
         } else {
-            self.meta[s] = meta;
+            self.put_meta(s, meta);
         }
         self.next_stamp += 1;
         self.head = if s + 1 == self.cfg.capacity { 0 } else { s + 1 };
@@ -461,7 +529,8 @@ impl Storage {
 
     /// The generation stamp of `slot`, or `None` if the slot is empty.
     pub fn stamp(&self, slot: usize) -> Option<u64> {
-        (slot < self.len).then(|| self.meta[slot].stamp)
+        // From the record: a priority update follows a sample, which fetched it.
+        (slot < self.len).then(|| self.read_hot(slot).3)
     }
 
     /// The slot holding the step after `slot` in the same episode, if it is stored and
@@ -481,10 +550,9 @@ impl Storage {
     }
 
     /// Fills batch rows `start..end` from the slots already in `batch.indices`, with the
-    /// n-step targets of `nstep`. Three passes, so that the cache misses of all rows
-    /// overlap: prefetch the records and meta of all rows, compute the targets (which
-    /// fixes the bootstrap rows), prefetch the bootstrap observations if they differ,
-    /// then copy whole slices.
+    /// n-step targets of `nstep`: [`prefetch_rows`](Self::prefetch_rows), then
+    /// [`fill_rows`](Self::fill_rows). A caller with other work to do (the IS weights of
+    /// a prioritized sample) can do it between the two, while the lines arrive.
     pub(crate) fn gather_rows(
         &self,
         batch: &mut Batch,
@@ -493,14 +561,21 @@ impl Storage {
         nstep: &NStep,
         part: Part,
     ) {
-        let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
-        let one_step = nstep.n_max == 1;
-        let data = self.floats();
-        let rec = 2 * od + ad;
-        // An n-step window reads the meta of up to n_max consecutive slots: fetch
-        // their lines too (up to 4 more), not one by one inside the target loop.
+        self.prefetch_rows(&batch.indices[start..end], nstep);
+        self.fill_rows(batch, start, end, nstep, part);
+    }
+
+    /// Requests every line the rows of `slots` will read: the records, and for n-step
+    /// targets the meta of the window (up to 4 more lines).
+    pub(crate) fn prefetch_rows(&self, slots: &[usize], nstep: &NStep) {
+        if nstep.n_max == 1 {
+            for &slot in slots {
+                self.prefetch_record(slot);
+            }
+            return;
+        }
         let meta_ahead = (nstep.n_max - 1).min(8);
-        for &slot in &batch.indices[start..end] {
+        for &slot in slots {
             self.prefetch_slot(slot);
             let mut k = 2;
             while k <= meta_ahead {
@@ -511,6 +586,27 @@ impl Storage {
                 k += 2;
             }
         }
+    }
+
+    /// Fills batch rows `start..end` after [`prefetch_rows`](Self::prefetch_rows). For
+    /// n-step targets, two more passes keep the misses overlapped: compute the targets
+    /// (which fixes the bootstrap rows), prefetch the bootstrap observations where they
+    /// differ, then copy.
+    pub(crate) fn fill_rows(
+        &self,
+        batch: &mut Batch,
+        start: usize,
+        end: usize,
+        nstep: &NStep,
+        part: Part,
+    ) {
+        if nstep.n_max == 1 {
+            self.fill_one_step(batch, start, end, nstep.gamma, part);
+            return;
+        }
+        let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
+        let data = self.floats();
+        let rec = 2 * od + ad;
         for row in start..end {
             let slot = batch.indices[row];
             let tg = nstep.target_unchecked(self, slot);
@@ -522,36 +618,78 @@ impl Storage {
             batch.stamps[row] = self.meta[slot].stamp;
             batch.parts[row] = part;
         }
-        if !one_step {
-            for (&slot, &last) in batch.indices[start..end]
-                .iter()
-                .zip(&batch.lasts[start..end])
-            {
-                if last != slot {
-                    let o = last * self.stride + od + ad;
-                    prefetch_slice(&data[o..o + od]);
-                }
+        for (&slot, &last) in batch.indices[start..end]
+            .iter()
+            .zip(&batch.lasts[start..end])
+        {
+            if last != slot {
+                let o = last * self.stride + od + ad;
+                prefetch_slice(&data[o..o + od]);
             }
         }
         for row in start..end {
             let (slot, last) = (batch.indices[row], batch.lasts[row]);
             let o = slot * self.stride;
             let r = &data[o..o + rec];
-            batch.obs[row * od..(row + 1) * od].copy_from_slice(&r[..od]);
-            batch.actions[row * ad..(row + 1) * ad].copy_from_slice(&r[od..od + ad]);
+            copy_row(&mut batch.obs[row * od..(row + 1) * od], &r[..od]);
+            copy_row(
+                &mut batch.actions[row * ad..(row + 1) * ad],
+                &r[od..od + ad],
+            );
             let n = last * self.stride + od + ad;
-            batch.next_obs[row * od..(row + 1) * od].copy_from_slice(&data[n..n + od]);
+            copy_row(
+                &mut batch.next_obs[row * od..(row + 1) * od],
+                &data[n..n + od],
+            );
         }
     }
 
-    /// Hints the CPU to fetch every line of the record and the meta of `slot`
-    /// (`slot < len`). `prefetcht0` on all lines measured best: fetching only the first
-    /// line (leaving the rest to the hardware prefetchers) or prefetching into L2 only
-    /// were 1.3-1.45x slower on `uniform_sample64_1e6`.
+    /// [`fill_rows`](Self::fill_rows) for one-step targets, which need nothing but the
+    /// records themselves. The target is [`NStep::target_unchecked`] with `n_max = 1`:
+    /// reward r, n = 1, and discount γ, or 0 after a terminal.
+    fn fill_one_step(&self, batch: &mut Batch, start: usize, end: usize, gamma: f32, part: Part) {
+        let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
+        let data = self.floats();
+        for row in start..end {
+            let slot = batch.indices[row];
+            let (reward, terminated, _, stamp) = self.read_hot(slot);
+            batch.rewards[row] = reward;
+            batch.terminated[row] = if terminated { 1.0 } else { 0.0 };
+            batch.discounts[row] = if terminated { 0.0 } else { gamma };
+            batch.n_steps[row] = 1;
+            batch.lasts[row] = slot;
+            batch.stamps[row] = stamp;
+            batch.parts[row] = part;
+            let r = &data[slot * self.stride..][..2 * od + ad];
+            copy_row(&mut batch.obs[row * od..(row + 1) * od], &r[..od]);
+            copy_row(
+                &mut batch.actions[row * ad..(row + 1) * ad],
+                &r[od..od + ad],
+            );
+            copy_row(&mut batch.next_obs[row * od..(row + 1) * od], &r[od + ad..]);
+        }
+    }
+
+    /// Hints the CPU to fetch every line of the record of `slot` (`slot < len`), for a
+    /// one-step sample. The hint is `prefetcht2`: on `uniform_sample64_1e6` it measured
+    /// 3.2-3.4 µs against 3.7 µs with `prefetcht0`, 3.5 µs with `prefetcht1` and 7 µs
+    /// with `prefetchnta`; a record is 5 lines from DRAM, and the lines in flight are
+    /// bounded by L2's miss queue rather than L1's fill buffers.
+    #[inline]
+    pub(crate) fn prefetch_record(&self, slot: usize) {
+        let o = slot * self.stride;
+        let rec = 2 * self.cfg.obs_dim + self.cfg.act_dim + HOT;
+        for line in self.floats()[o..o + rec].chunks(LINE) {
+            prefetch_line_l2(line.as_ptr().cast());
+        }
+    }
+
+    /// Hints the CPU to fetch the record and the meta of `slot` (`slot < len`), for an
+    /// n-step sample (the record into L2, as in [`prefetch_record`](Self::prefetch_record);
+    /// the meta line into L1, since the target loop reads it first).
     #[inline]
     pub(crate) fn prefetch_slot(&self, slot: usize) {
-        let o = slot * self.stride;
-        prefetch_slice(&self.floats()[o..o + 2 * self.cfg.obs_dim + self.cfg.act_dim]);
+        self.prefetch_record(slot);
         prefetch_line(std::ptr::from_ref(&self.meta[slot]).cast());
     }
 
@@ -799,8 +937,10 @@ mod tests {
             let cap = 7;
             let cfg = ReplayConfig::new(cap, od, ad);
             let stride = record_stride(&cfg);
-            assert!(stride >= 2 * od + ad);
+            assert!(stride >= 2 * od + ad + HOT);
             let mut s = Storage::new(cfg).unwrap();
+            // Stamps cross 2^32, so both halves of the hot copy are exercised.
+            s.next_stamp = u64::from(u32::MAX) - 5;
             let row = |i: usize, k: usize, d: usize| -> Vec<f32> {
                 (0..d).map(|j| (i * 1000 + k * 100 + j) as f32).collect()
             };
@@ -811,8 +951,8 @@ mod tests {
                     action: &a,
                     reward: i as f32,
                     next_obs: &n,
-                    terminated: false,
-                    truncated: false,
+                    terminated: i % 3 == 0,
+                    truncated: i % 3 == 1,
                 };
                 let slot = s.push(&t).unwrap();
                 for back in 0..cap.min(i + 1) {
@@ -826,7 +966,11 @@ mod tests {
             }
             let f = s.floats();
             for slot in 0..cap {
-                let pad = &f[slot * stride + 2 * od + ad..(slot + 1) * stride];
+                let g = s.get(slot).unwrap();
+                let t = g.transition;
+                let hot = (t.reward, t.terminated, t.truncated, g.stamp);
+                assert_eq!(s.read_hot(slot), hot);
+                let pad = &f[slot * stride + 2 * od + ad + HOT..(slot + 1) * stride];
                 assert!(pad.iter().all(|&x| x == 0.0));
             }
         }
