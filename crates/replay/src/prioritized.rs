@@ -172,15 +172,16 @@ impl PerIndex {
             *u = (k as f64 + rng.random::<f64>()) * seg;
         }
         // Each search returns a positive-priority leaf < capacity; leaves >= len are zero.
-        self.sum.find_many(
+        // Each record is requested as soon as its slot is found.
+        self.sum.find_many_then(
             &mut batch.scratch[start..end],
             &mut batch.indices[start..end],
+            |slot| s.prefetch_row(slot, nstep),
         )?;
         // The smallest priority the weights are normalized by: over the buffer (from the
         // min tree) or over this batch. The max weight (N·P_min)^-β belongs to it, and
         // w_i / max_j w_j = (N·P(i))^-β / (N·P_min)^-β = (p_min / p_i)^β, computed as a
         // ratio so that no power of a tiny probability overflows.
-        s.prefetch_rows(&batch.indices[start..end], nstep);
         let mut p_norm = p_min;
         for row in start..end {
             let p = self.sum.get(batch.indices[row]).unwrap_or(p_min);

@@ -568,23 +568,27 @@ impl Storage {
     /// Requests every line the rows of `slots` will read: the records, and for n-step
     /// targets the meta of the window (up to 4 more lines).
     pub(crate) fn prefetch_rows(&self, slots: &[usize], nstep: &NStep) {
+        for &slot in slots {
+            self.prefetch_row(slot, nstep);
+        }
+    }
+
+    /// [`prefetch_rows`](Self::prefetch_rows) for one slot (`slot < len`).
+    #[inline]
+    pub(crate) fn prefetch_row(&self, slot: usize, nstep: &NStep) {
+        self.prefetch_record(slot);
         if nstep.n_max == 1 {
-            for &slot in slots {
-                self.prefetch_record(slot);
-            }
             return;
         }
+        prefetch_line(std::ptr::from_ref(&self.meta[slot]).cast());
         let meta_ahead = (nstep.n_max - 1).min(8);
-        for &slot in slots {
-            self.prefetch_slot(slot);
-            let mut k = 2;
-            while k <= meta_ahead {
-                let j = slot + k;
-                if j < self.meta.len() {
-                    prefetch_line(std::ptr::from_ref(&self.meta[j]).cast());
-                }
-                k += 2;
+        let mut k = 2;
+        while k <= meta_ahead {
+            let j = slot + k;
+            if j < self.meta.len() {
+                prefetch_line(std::ptr::from_ref(&self.meta[j]).cast());
             }
+            k += 2;
         }
     }
 
@@ -682,15 +686,6 @@ impl Storage {
         for line in self.floats()[o..o + rec].chunks(LINE) {
             prefetch_line_l2(line.as_ptr().cast());
         }
-    }
-
-    /// Hints the CPU to fetch the record and the meta of `slot` (`slot < len`), for an
-    /// n-step sample (the record into L2, as in [`prefetch_record`](Self::prefetch_record);
-    /// the meta line into L1, since the target loop reads it first).
-    #[inline]
-    pub(crate) fn prefetch_slot(&self, slot: usize) {
-        self.prefetch_record(slot);
-        prefetch_line(std::ptr::from_ref(&self.meta[slot]).cast());
     }
 
     pub(crate) fn check_batch(&self, batch: &Batch) -> Result<(), ReplayError> {

@@ -23,6 +23,8 @@ struct Group([f64; K]);
 
 trait Op {
     const IDENTITY: f64;
+    /// True for sums, which have an AVX-512 [`combine`](Op::combine).
+    const SUM: bool;
     fn combine(g: &[f64; K]) -> f64;
 }
 
@@ -30,6 +32,7 @@ trait Op {
 struct SumOp;
 impl Op for SumOp {
     const IDENTITY: f64 = 0.0;
+    const SUM: bool = true;
     #[inline]
     fn combine(g: &[f64; K]) -> f64 {
         // Pairwise order: fixed, so the result depends only on the leaves.
@@ -37,10 +40,32 @@ impl Op for SumOp {
     }
 }
 
+/// [`SumOp::combine`] in one register, in the same pairwise order (adjacent pairs, then
+/// pairs of pairs, then halves), so equal bit for bit.
+///
+/// # Safety
+/// The CPU supports AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn sum_avx512(g: &Group) -> f64 {
+    use std::arch::x86_64::{
+        _mm512_add_pd, _mm512_cvtsd_f64, _mm512_load_pd, _mm512_permute_pd, _mm512_permutex_pd,
+        _mm512_shuffle_f64x2,
+    };
+    // SAFETY: `Group` is 64-byte aligned and holds 8 f64.
+    let v = unsafe { _mm512_load_pd(g.0.as_ptr()) };
+    let a = _mm512_add_pd(v, _mm512_permute_pd::<0b0101_0101>(v)); // lane 2i: g[2i] + g[2i+1]
+    let b = _mm512_add_pd(a, _mm512_permutex_pd::<0b0100_1110>(a)); // lane 4i: pairs of pairs
+    let c = _mm512_add_pd(b, _mm512_shuffle_f64x2::<0b0100_1110>(b, b)); // lane 0: halves
+    _mm512_cvtsd_f64(c)
+}
+
 #[derive(Debug, Clone, PartialEq)]
 struct MinOp;
 impl Op for MinOp {
     const IDENTITY: f64 = f64::INFINITY;
+    const SUM: bool = false;
     #[inline]
     fn combine(g: &[f64; K]) -> f64 {
         g.iter().copied().fold(f64::INFINITY, f64::min)
@@ -123,6 +148,31 @@ impl<O: Op> KTree<O> {
     /// one, drops out: nothing above it can move. (Most min-tree updates stop within a
     /// level or two.)
     fn set_many(&mut self, slots: &[usize], vals: &[f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if O::SUM && std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked just above.
+            unsafe { self.set_many_avx512(slots, vals) };
+            return;
+        }
+        self.update(slots, vals, |g| O::combine(&g.0));
+    }
+
+    /// [`set_many`](Self::set_many) of a sum tree with AVX-512.
+    ///
+    /// # Safety
+    /// The CPU supports AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn set_many_avx512(&mut self, slots: &[usize], vals: &[f64]) {
+        // SAFETY: the caller guarantees AVX-512F.
+        self.update(slots, vals, |g| unsafe { sum_avx512(g) });
+    }
+
+    /// The body of [`set_many`](Self::set_many), with `combine` equal to `O::combine`.
+    // Always inlined: inside `set_many_avx512` it must be compiled with AVX-512 enabled.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn update(&mut self, slots: &[usize], vals: &[f64], combine: impl Fn(&Group) -> f64) {
         let mut gs = std::mem::take(&mut self.scratch);
         gs.clear();
         for (&i, &v) in slots.iter().zip(vals) {
@@ -151,7 +201,7 @@ impl<O: Op> KTree<O> {
                     continue;
                 }
                 prev = g;
-                let c = O::combine(&lower[g].0);
+                let c = combine(&lower[g]);
                 let parent = &mut upper[g / K].0[g % K];
                 if *parent != c {
                     *parent = c;
@@ -292,6 +342,18 @@ impl SumTree {
     /// searches advance level by level, so their cache misses overlap. `us` is used as
     /// scratch (overwritten). Errors if the lengths differ or the total is zero.
     pub fn find_many(&self, us: &mut [f64], out: &mut [usize]) -> Result<(), ReplayError> {
+        self.find_many_then(us, out, |_| {})
+    }
+
+    /// [`find_many`](Self::find_many), calling `found(leaf)` for each result as soon as
+    /// it is known (in query order), so a caller can start fetching what it will read
+    /// for that leaf while the other searches finish.
+    pub(crate) fn find_many_then(
+        &self,
+        us: &mut [f64],
+        out: &mut [usize],
+        found: impl FnMut(usize),
+    ) -> Result<(), ReplayError> {
         if us.len() != out.len() {
             return Err(ReplayError::Length {
                 field: "out",
@@ -311,10 +373,10 @@ impl SumTree {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F, checked just above.
-            unsafe { self.descend_avx512(us, out) };
+            unsafe { self.descend_avx512(us, out, found) };
             return Ok(());
         }
-        self.descend(us, out, |g, u| select(&g.0, u));
+        self.descend(us, out, |g, u| select(&g.0, u), found);
         Ok(())
     }
 
@@ -324,9 +386,9 @@ impl SumTree {
     /// The CPU supports AVX-512F.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn descend_avx512(&self, us: &mut [f64], out: &mut [usize]) {
+    unsafe fn descend_avx512(&self, us: &mut [f64], out: &mut [usize], found: impl FnMut(usize)) {
         // SAFETY: the caller guarantees AVX-512F.
-        self.descend(us, out, |g, u| unsafe { select_avx512(g, u) });
+        self.descend(us, out, |g, u| unsafe { select_avx512(g, u) }, found);
     }
 
     /// Advances every query one level at a time, prefetching the group each will read
@@ -340,6 +402,7 @@ impl SumTree {
         us: &mut [f64],
         out: &mut [usize],
         select: impl Fn(&Group, f64) -> (usize, f64),
+        mut found: impl FnMut(usize),
     ) {
         for l in (0..self.t.levels.len()).rev() {
             let level = &self.t.levels[l];
@@ -351,6 +414,8 @@ impl SumTree {
                     crate::storage::prefetch_line(
                         std::ptr::from_ref(&self.t.levels[l - 1][*g]).cast(),
                     );
+                } else {
+                    found(*g);
                 }
             }
         }
@@ -794,6 +859,19 @@ mod tests {
                 let (c2, rest2) = unsafe { select_avx512(&Group(g), u) };
                 prop_assert_eq!(c2, c);
                 prop_assert_eq!(rest2.to_bits(), rest.to_bits());
+            }
+        }
+    }
+
+    proptest! {
+        /// The AVX-512 group sum equals the pairwise scalar sum bit for bit.
+        #[test]
+        fn sum_versions_agree(g in prop::array::uniform8(child())) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: AVX-512F is available, checked just above.
+                let v = unsafe { sum_avx512(&Group(g)) };
+                prop_assert_eq!(v.to_bits(), <SumOp as super::Op>::combine(&g).to_bits());
             }
         }
     }
