@@ -264,5 +264,64 @@ fn bench_dual(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_trees, bench_uniform, bench_per, bench_dual);
+/// The memory floor of `uniform_sample64_1e6` on this machine: 64 random 320-byte
+/// records (the record of obs 36, act 4) out of 10^6, in 2 MiB pages, every line
+/// requested first (`prefetcht2`, the best hint measured) and then copied out, with a
+/// xorshift for the indices and no bookkeeping at all. No sampler that reads the data
+/// from DRAM can beat it; `uniform_sample64_1e6` is reported against it.
+#[cfg(target_os = "linux")]
+fn bench_floor(c: &mut Criterion) {
+    use std::arch::x86_64::{_MM_HINT_T2, _mm_prefetch};
+    const REC: usize = 80;
+    const HUGE: usize = 1 << 21;
+    let bytes = CAP * REC * 4;
+    // SAFETY: an anonymous private mapping with no address hint; checked below.
+    let base = unsafe {
+        libc::mmap(
+            std::ptr::null_mut(),
+            bytes + HUGE,
+            libc::PROT_READ | libc::PROT_WRITE,
+            libc::MAP_PRIVATE | libc::MAP_ANONYMOUS,
+            -1,
+            0,
+        )
+    };
+    assert_ne!(base, libc::MAP_FAILED, "mmap");
+    let start = (base as usize).next_multiple_of(HUGE);
+    // SAFETY: `start..start + bytes` lies inside the mapping (HUGE bytes of slack),
+    // which stays mapped (never unmapped) for the rest of the process.
+    let data: &mut [f32] = unsafe {
+        libc::madvise(start as *mut libc::c_void, bytes, libc::MADV_HUGEPAGE);
+        std::slice::from_raw_parts_mut(start as *mut f32, CAP * REC)
+    };
+    for (i, x) in data.iter_mut().enumerate() {
+        *x = i as f32;
+    }
+    let mut out = vec![0.0f32; BATCH * REC];
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut idx = [0usize; BATCH];
+    c.bench_function("floor_gather64_320B_1e6", |b| {
+        b.iter(|| {
+            for i in &mut idx {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                *i = (state % CAP as u64) as usize;
+                for line in 0..REC / 16 {
+                    // SAFETY: a prefetch is a hint and never faults.
+                    unsafe { _mm_prefetch::<_MM_HINT_T2>(data[*i * REC + 16 * line..].as_ptr().cast()) };
+                }
+            }
+            for (r, &i) in idx.iter().enumerate() {
+                out[r * REC..r * REC + 76].copy_from_slice(&data[i * REC..i * REC + 76]);
+            }
+            black_box(out[7])
+        });
+    });
+}
+
+#[cfg(not(target_os = "linux"))]
+fn bench_floor(_: &mut Criterion) {}
+
+criterion_group!(benches, bench_trees, bench_floor, bench_uniform, bench_per, bench_dual);
 criterion_main!(benches);

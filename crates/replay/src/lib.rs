@@ -11,10 +11,11 @@
 //! | [`DualGoal`] with [`DualGoalConfig::gdrb`] | ETGL-DDPG | D+ / D− mixed by a ratio |
 //!
 //! Every buffer stores transitions row-major ([`Storage`]): each slot's
-//! `obs | action | next_obs` is one contiguous `f32` record (line-padded when cheap),
-//! beside a small per-slot meta array, in a fixed-capacity ring whose oldest row is
-//! overwritten when full. A sampled row is then a few adjacent lines of one page, and
-//! the large arrays ask Linux for transparent huge pages. Sampling fills a
+//! `obs | action | next_obs | reward, flags, stamp` is one contiguous `f32` record
+//! (line-padded when cheap: obs 36, act 4 is exactly 5 cache lines), beside a small
+//! per-slot meta array that n-step windows walk, in a fixed-capacity ring whose oldest
+//! row is overwritten when full. A one-step sample reads nothing but a few adjacent
+//! lines of one page per row, and the large arrays ask Linux for transparent huge pages. Sampling fills a
 //! [`Batch`] that the caller allocates once, so a training step allocates nothing. Every
 //! buffer applies an [`NStep`] rule at sample time (one-step by default) and can be
 //! dumped to bytes and restored exactly (`to_bytes` / `from_bytes`). All randomness
@@ -80,8 +81,10 @@
 //!    u = total) takes the last positive child; leaves past the buffer's length have zero
 //!    mass, so they are unreachable (`round_off_never_leaves_the_positive_leaves`,
 //!    `never_returns_empty_slots`).
-//! 2. **A zero-priority item sampled.** Zero-mass children are skipped at every level
-//!    (`zero_leaves_are_never_found`, `zero_priority_never_sampled`).
+//! 2. **A zero-priority item sampled.** Only a child with positive mass can be chosen,
+//!    at every level, even where the prefix sums of a group round unevenly
+//!    (`zero_leaves_are_never_found`, `zero_priority_never_sampled`,
+//!    `select_versions_agree`).
 //! 3. **The last leaf never sampled.** Capacities need not be powers of two; the padded
 //!    tail of the tree is zero and the last real leaf owns the top of the range
 //!    (`last_leaf_is_sampled`).

@@ -580,7 +580,9 @@ impl Storage {
         if nstep.n_max == 1 {
             return;
         }
-        prefetch_line(std::ptr::from_ref(&self.meta[slot]).cast());
+        if let Some(m) = self.meta.get(slot) {
+            prefetch_line(std::ptr::from_ref(m).cast());
+        }
         let meta_ahead = (nstep.n_max - 1).min(8);
         let mut k = 2;
         while k <= meta_ahead {
@@ -674,8 +676,7 @@ impl Storage {
         }
     }
 
-    /// Hints the CPU to fetch every line of the record of `slot` (`slot < len`), for a
-    /// one-step sample. The hint is `prefetcht2`: on `uniform_sample64_1e6` it measured
+    /// Hints the CPU to fetch every line of the record of `slot` (`slot < len`). The hint is `prefetcht2`: on `uniform_sample64_1e6` it measured
     /// 3.2-3.4 µs against 3.7 µs with `prefetcht0`, 3.5 µs with `prefetcht1` and 7 µs
     /// with `prefetchnta`; a record is 5 lines from DRAM, and the lines in flight are
     /// bounded by L2's miss queue rather than L1's fill buffers.
