@@ -269,7 +269,7 @@ fn bench_dual(c: &mut Criterion) {
 /// requested first (`prefetcht2`, the best hint measured) and then copied out, with a
 /// xorshift for the indices and no bookkeeping at all. No sampler that reads the data
 /// from DRAM can beat it; `uniform_sample64_1e6` is reported against it.
-#[cfg(target_os = "linux")]
+#[cfg(all(target_os = "linux", target_arch = "x86_64"))]
 fn bench_floor(c: &mut Criterion) {
     use std::arch::x86_64::{_MM_HINT_T2, _mm_prefetch};
     const REC: usize = 80;
@@ -309,7 +309,9 @@ fn bench_floor(c: &mut Criterion) {
                 *i = (state % CAP as u64) as usize;
                 for line in 0..REC / 16 {
                     // SAFETY: a prefetch is a hint and never faults.
-                    unsafe { _mm_prefetch::<_MM_HINT_T2>(data[*i * REC + 16 * line..].as_ptr().cast()) };
+                    unsafe {
+                        _mm_prefetch::<_MM_HINT_T2>(data[*i * REC + 16 * line..].as_ptr().cast());
+                    };
                 }
             }
             for (r, &i) in idx.iter().enumerate() {
@@ -320,8 +322,15 @@ fn bench_floor(c: &mut Criterion) {
     });
 }
 
-#[cfg(not(target_os = "linux"))]
+#[cfg(not(all(target_os = "linux", target_arch = "x86_64")))]
 fn bench_floor(_: &mut Criterion) {}
 
-criterion_group!(benches, bench_trees, bench_floor, bench_uniform, bench_per, bench_dual);
+criterion_group!(
+    benches,
+    bench_trees,
+    bench_floor,
+    bench_uniform,
+    bench_per,
+    bench_dual
+);
 criterion_main!(benches);

@@ -113,43 +113,30 @@ fn check_slice(field: &'static str, s: &[f32], dim: usize) -> Result<(), ReplayE
     Ok(())
 }
 
-/// A cache prefetch hint for the line holding `p`.
+/// A cache prefetch hint for the line holding `p`, into L1 (`prefetcht0`).
 #[inline]
 pub(crate) fn prefetch_line(p: *const u8) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: `prefetcht0` is only a hint: it never faults and has no effect on program
-    // semantics, whatever the address. SSE is part of the x86_64 baseline.
-    unsafe {
-        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p.cast());
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = p;
-}
-
-/// `dst.copy_from_slice(src)` for the short rows of a batch, inline: 16-float blocks,
-/// then the tail. A `memcpy` call per row (three per sampled transition) measured
-/// 7% of `per_sample64_update64_1e6`.
-#[inline]
-fn copy_row(dst: &mut [f32], src: &[f32]) {
-    debug_assert_eq!(dst.len(), src.len());
-    let mut d = dst.chunks_exact_mut(16);
-    let mut s = src.chunks_exact(16);
-    for (d, s) in (&mut d).zip(&mut s) {
-        let s: &[f32; 16] = s.try_into().unwrap_or(&[0.0; 16]);
-        d.copy_from_slice(s);
-    }
-    for (d, s) in d.into_remainder().iter_mut().zip(s.remainder()) {
-        *d = *s;
-    }
+    prefetch::<false>(p);
 }
 
 /// A cache prefetch hint for the line holding `p`, into L2 (`prefetcht2`).
 #[inline]
 pub(crate) fn prefetch_line_l2(p: *const u8) {
+    prefetch::<true>(p);
+}
+
+#[inline]
+fn prefetch<const L2: bool>(p: *const u8) {
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: as in `prefetch_line`: a hint, never a fault, whatever the address.
+    // SAFETY: a prefetch is only a hint: it never faults and has no effect on program
+    // semantics, whatever the address. SSE is part of the x86_64 baseline.
     unsafe {
-        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T2 }>(p.cast());
+        use std::arch::x86_64::{_MM_HINT_T0, _MM_HINT_T2, _mm_prefetch};
+        if L2 {
+            _mm_prefetch::<_MM_HINT_T2>(p.cast());
+        } else {
+            _mm_prefetch::<_MM_HINT_T0>(p.cast());
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = p;
@@ -637,16 +624,10 @@ impl Storage {
             let (slot, last) = (batch.indices[row], batch.lasts[row]);
             let o = slot * self.stride;
             let r = &data[o..o + rec];
-            copy_row(&mut batch.obs[row * od..(row + 1) * od], &r[..od]);
-            copy_row(
-                &mut batch.actions[row * ad..(row + 1) * ad],
-                &r[od..od + ad],
-            );
+            batch.obs[row * od..(row + 1) * od].copy_from_slice(&r[..od]);
+            batch.actions[row * ad..(row + 1) * ad].copy_from_slice(&r[od..od + ad]);
             let n = last * self.stride + od + ad;
-            copy_row(
-                &mut batch.next_obs[row * od..(row + 1) * od],
-                &data[n..n + od],
-            );
+            batch.next_obs[row * od..(row + 1) * od].copy_from_slice(&data[n..n + od]);
         }
     }
 
@@ -667,12 +648,9 @@ impl Storage {
             batch.stamps[row] = stamp;
             batch.parts[row] = part;
             let r = &data[slot * self.stride..][..2 * od + ad];
-            copy_row(&mut batch.obs[row * od..(row + 1) * od], &r[..od]);
-            copy_row(
-                &mut batch.actions[row * ad..(row + 1) * ad],
-                &r[od..od + ad],
-            );
-            copy_row(&mut batch.next_obs[row * od..(row + 1) * od], &r[od + ad..]);
+            batch.obs[row * od..(row + 1) * od].copy_from_slice(&r[..od]);
+            batch.actions[row * ad..(row + 1) * ad].copy_from_slice(&r[od..od + ad]);
+            batch.next_obs[row * od..(row + 1) * od].copy_from_slice(&r[od + ad..]);
         }
     }
 
