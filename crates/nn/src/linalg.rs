@@ -114,13 +114,16 @@ pub(crate) fn matvec(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) 
 
 /// `y[o] = bias[o] + w[o, :] · x` for every row `o`, AVX-512.
 ///
-/// Rows go in blocks of 8 (then 4, then 1) that share each load of `x`, one accumulator per row.
-/// Each row is walked in 16-lane chunks that start `shift` elements *before* the row: when the
-/// row length is a multiple of 16 every row has the same alignment, and `shift` is chosen so that
-/// every weight load is 64-byte aligned (a misaligned stream of zmm loads splits every load over
-/// two cache lines and costs ~40% of the L2 bandwidth this kernel lives on). The first and last
-/// chunks are masked loads, so no lane outside `w` or `x` is read and there is no scalar tail.
-/// Eight row sums are reduced together by a transpose-add tree.
+/// Short rows whose length is `16 P / Q` for a small period (`n` = 12, 20, 24, 28, 36, 40, 44,
+/// 56, 72, 88) go through [`short_rows_avx512`] in groups of 16 rows; everything else (and the
+/// groups at the ends of `w` it cannot read safely) through [`rows_avx512`]: rows in blocks of
+/// 8 (then 4, then 1) that share each load of `x`, one accumulator per row. Each row is walked in
+/// 16-lane chunks that start `shift` elements *before* the row: when the row length is a multiple
+/// of 16 every row has the same alignment, and `shift` is chosen so that every weight load is
+/// 64-byte aligned (a misaligned stream of zmm loads splits every load over two cache lines and
+/// costs ~40% of the L2 bandwidth this kernel lives on). The first and last chunks are masked
+/// loads, so no lane outside `w` or `x` is read and there is no scalar tail. Eight row sums are
+/// reduced together by a transpose-add tree.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
 fn matvec_avx512(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
@@ -138,21 +141,265 @@ fn matvec_avx512(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
         0
     };
     let span = Span::new(shift, n);
-    let mut o = 0;
-    while o + 8 <= rows {
+    let (lo, hi) = short_rows_dispatch(w, x, bias, y).unwrap_or((rows, rows));
+    // SAFETY: 0..lo and hi..rows are row ranges of `y`; `span` covers 0..n.
+    unsafe {
+        rows_range_avx512(w, x, bias, y, span, 0, lo);
+        rows_range_avx512(w, x, bias, y, span, hi, rows);
+    }
+}
+
+/// Rows `from..to` with [`rows_avx512`].
+///
+/// # Safety
+/// The CPU supports AVX-512F; `from <= to <= y.len()`, `w.len() == y.len() * x.len()`,
+/// `x.len() > 0`, and `span == Span::new(shift, x.len())` with `shift < 16`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn rows_range_avx512(
+    w: &[f32],
+    x: &[f32],
+    bias: Option<&[f32]>,
+    y: &mut [f32],
+    span: Span,
+    from: usize,
+    to: usize,
+) {
+    let mut o = from;
+    while o + 8 <= to {
         // SAFETY: rows o..o + 8 are inside `w` (len rows * n) and `y`; `span` covers 0..n.
         unsafe { rows_avx512::<8>(w, x, bias, y, o, span) };
         o += 8;
     }
-    if o + 4 <= rows {
+    if o + 4 <= to {
         // SAFETY: as above, rows o..o + 4.
         unsafe { rows_avx512::<4>(w, x, bias, y, o, span) };
         o += 4;
     }
-    while o < rows {
+    while o < to {
         // SAFETY: as above, row o.
         unsafe { rows_avx512::<1>(w, x, bias, y, o, span) };
         o += 1;
+    }
+}
+
+/// Runs the short-row kernel on the 16-row groups it can take; returns the row range it did.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn short_rows_dispatch(
+    w: &[f32],
+    x: &[f32],
+    bias: Option<&[f32]>,
+    y: &mut [f32],
+) -> Option<(usize, usize)> {
+    let n = x.len();
+    let s = (w.as_ptr() as usize / 4) % 16;
+    // Groups g with rows 16g..16g + 16 whose reads (from 16g n - s to (16g + 16) n + 16 - s when
+    // s > 0) stay inside `w`.
+    let g0 = usize::from(s > 0);
+    let tail = if s > 0 { 16 - s } else { 0 };
+    let mut g1 = y.len() / 16;
+    while g1 > g0 && (16 * g1) * n + tail > w.len() {
+        g1 -= 1;
+    }
+    if g1 <= g0 {
+        return None;
+    }
+    macro_rules! go {
+        ($p:literal, $q:literal) => {
+            match s {
+                // SAFETY: n == 16 P / Q, the pointer shift is S, groups g0..g1 read inside `w`.
+                0 => unsafe { short_rows_avx512::<$p, $q, 0>(w, x, bias, y, g0, g1) },
+                4 => unsafe { short_rows_avx512::<$p, $q, 4>(w, x, bias, y, g0, g1) },
+                8 => unsafe { short_rows_avx512::<$p, $q, 8>(w, x, bias, y, g0, g1) },
+                12 => unsafe { short_rows_avx512::<$p, $q, 12>(w, x, bias, y, g0, g1) },
+                _ => return None,
+            }
+        };
+    }
+    match n {
+        12 => go!(3, 4),
+        20 => go!(5, 4),
+        28 => go!(7, 4),
+        36 => go!(9, 4),
+        44 => go!(11, 4),
+        24 => go!(3, 2),
+        40 => go!(5, 2),
+        56 => go!(7, 2),
+        72 => go!(9, 2),
+        88 => go!(11, 2),
+        _ => return None,
+    }
+    Some((16 * g0, 16 * g1))
+}
+
+/// Lanes of vector `j` (elements `16j..16j + 16` counted from the aligned base) inside `lo..hi`.
+const fn lane_mask(j: usize, lo: usize, hi: usize) -> u16 {
+    let a = lo.saturating_sub(16 * j);
+    let b = if hi < 16 * j + 16 { hi - 16 * j } else { 16 };
+    if b <= a || hi <= 16 * j {
+        return 0;
+    }
+    let hi_bits: u32 = if b >= 16 { 0xffff } else { (1u32 << b) - 1 };
+    let lo_bits: u32 = (1u32 << a) - 1;
+    (hi_bits & !lo_bits) as u16
+}
+
+/// `v[l] = t[l ^ (1 << L)]`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn swap_lanes<const L: u32>(t: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::{_mm512_permute_ps, _mm512_shuffle_f32x4};
+    match L {
+        0 => _mm512_permute_ps::<0b10_11_00_01>(t),
+        1 => _mm512_permute_ps::<0b01_00_11_10>(t),
+        2 => _mm512_shuffle_f32x4::<0b10_11_00_01>(t, t),
+        _ => _mm512_shuffle_f32x4::<0b01_00_11_10>(t, t),
+    }
+}
+
+/// Lanes with bit `L` clear: `a[l] + a[l ^ bit]`; set: `b[l] + b[l ^ bit]`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn merge_lanes<const L: u32>(
+    a: std::arch::x86_64::__m512,
+    b: std::arch::x86_64::__m512,
+) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::{_mm512_add_ps, _mm512_mask_blend_ps};
+    let m: u16 = match L {
+        0 => 0xaaaa,
+        1 => 0xcccc,
+        2 => 0xf0f0,
+        _ => 0xff00,
+    };
+    let u = _mm512_mask_blend_ps(m, a, b);
+    let t = _mm512_mask_blend_ps(m, b, a);
+    _mm512_add_ps(u, swap_lanes::<L>(t))
+}
+
+/// Short rows, `n = 16 P / Q` (`Q` rows fill exactly `P` zmm vectors), 16 rows per group.
+///
+/// Misaligned per-row chunks are what make short rows slow (every row starts at another lane, so
+/// most loads split over two cache lines, and each row needs its own reduction). Here the weights
+/// are read as one flat stream of 64-byte-aligned vectors (the group is `n` vectors, and the
+/// pointer is `S` floats past a 64-byte boundary), multiplied by an `x` pattern of period `P`
+/// vectors built once per call (lane `l` of vector `j` is `x[(16j + l - S) mod n]`), and each row
+/// collects its lanes with masked multiply-adds. The 16 row vectors of a group are reduced
+/// together by a blend/swap/add tree ([`merge_lanes`]) into one vector of 16 sums, stored with
+/// the bias in one go. All indices are compile-time constants (`P`, `Q`, `S` and the unrolled
+/// row/vector loops), so the masks fold and everything stays in registers.
+///
+/// # Safety
+/// AVX-512F; `x.len() == 16 P / Q`, `w` starts `S` floats after a 64-byte boundary, and for every
+/// group `g` in `g0..g1`, rows `16g..16g + 16` exist in `y` and floats `16g n - S` to
+/// `(16g + 16) n + 16 - S` (when `S > 0`, else `(16g + 16) n`) lie in `w`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+#[allow(unused_assignments)] // the unrolled merge tree writes l1..l3 in some expansions only
+unsafe fn short_rows_avx512<const P: usize, const Q: usize, const S: usize>(
+    w: &[f32],
+    x: &[f32],
+    bias: Option<&[f32]>,
+    y: &mut [f32],
+    g0: usize,
+    g1: usize,
+) {
+    use std::arch::x86_64::{
+        __m512, _mm512_add_ps, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_mask3_fmadd_ps,
+        _mm512_maskz_mul_ps, _mm512_mul_ps, _mm512_setzero_ps, _mm512_storeu_ps,
+    };
+    const MAXV: usize = 13;
+    let n = 16 * P / Q;
+    debug_assert_eq!(x.len(), n);
+    assert!(P < MAXV && Q.is_power_of_two() && Q <= 16 && n <= 96 && x.len() == n);
+    // x pattern: lane l of vector j is x[(16j + l - S) mod n].
+    let mut xs = [0.0f32; 16 * MAXV];
+    let len = 16 * (P + 1);
+    let mut f = 0;
+    let mut src = (16 * n - S) % n;
+    while f < len {
+        let c = (n - src).min(len - f);
+        xs[f..f + c].copy_from_slice(&x[src..src + c]);
+        f += c;
+        src = 0;
+    }
+    // SAFETY: xs holds 16 * MAXV floats.
+    let xv: [__m512; MAXV] =
+        std::array::from_fn(|j| unsafe { _mm512_loadu_ps(xs.as_ptr().add(16 * j)) });
+    let period = 16 * P; // floats per Q rows
+    // Unrolled by hand (a macro over literals): every index below is a constant, so the x
+    // pattern, the weight vectors and the merge tree stay in registers.
+    macro_rules! unroll {
+        ($v:ident in [$($lit:literal),*] $body:block) => { $( { let $v: usize = $lit; $body } )* };
+    }
+    for g in g0..g1 {
+        let base = w.as_ptr().wrapping_add(16 * g * n).wrapping_sub(S);
+        let (mut l0, mut l1, mut l2, mut l3) = (
+            _mm512_setzero_ps(),
+            _mm512_setzero_ps(),
+            _mm512_setzero_ps(),
+            _mm512_setzero_ps(),
+        );
+        unroll!(k in [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15] {
+            let (per, r) = (k / Q, k % Q);
+            let pb = base.wrapping_add(per * period);
+            let lo = S + r * n;
+            let hi = lo + n;
+            let j0 = lo / 16;
+            let j1 = (hi - 1) / 16;
+            // SAFETY: vector j of this period lies inside `w` whenever some lane of it is in
+            // the row (caller's contract); no other vector is loaded.
+            let ld = |j: usize| unsafe { _mm512_loadu_ps(pb.add(16 * j)) };
+            let m0 = lane_mask(j0, lo, hi);
+            let mut acc = if m0 == 0xffff {
+                _mm512_mul_ps(ld(j0), xv[j0])
+            } else {
+                _mm512_maskz_mul_ps(m0, ld(j0), xv[j0])
+            };
+            unroll!(t in [1, 2, 3, 4, 5, 6] {
+                let j = j0 + t;
+                if j <= j1 {
+                    let m = lane_mask(j, lo, hi);
+                    acc = if m == 0xffff {
+                        _mm512_fmadd_ps(ld(j), xv[j], acc)
+                    } else {
+                        _mm512_mask3_fmadd_ps(ld(j), xv[j], acc, m)
+                    };
+                }
+            });
+            // Binary-counter merge tree over the 16 rows of the group.
+            if k.is_multiple_of(2) {
+                l0 = acc;
+            } else {
+                let v = merge_lanes::<0>(l0, acc);
+                if (k >> 1).is_multiple_of(2) {
+                    l1 = v;
+                } else {
+                    let v = merge_lanes::<1>(l1, v);
+                    if (k >> 2).is_multiple_of(2) {
+                        l2 = v;
+                    } else {
+                        let v = merge_lanes::<2>(l2, v);
+                        if (k >> 3).is_multiple_of(2) {
+                            l3 = v;
+                        } else {
+                            l0 = merge_lanes::<3>(l3, v);
+                        }
+                    }
+                }
+            }
+        });
+        // After 16 rows the full result is in l0 (written by the last merge).
+        let mut out = l0;
+        let o = 16 * g;
+        if let Some(b) = bias {
+            // SAFETY: rows o..o + 16 exist, so does b[o..o + 16].
+            out = _mm512_add_ps(out, unsafe { _mm512_loadu_ps(b[o..o + 16].as_ptr()) });
+        }
+        // SAFETY: rows o..o + 16 exist in `y`.
+        unsafe { _mm512_storeu_ps(y[o..o + 16].as_mut_ptr(), out) };
     }
 }
 
@@ -244,15 +491,17 @@ unsafe fn rows_avx512<const R: usize>(
             }
         }
     }
-    if R == 8 {
-        let out: &mut [f32; 8] = (&mut y[o..o + 8])
-            .try_into()
-            .unwrap_or_else(|_| unreachable!());
-        hsum8_avx512(
-            std::array::from_fn(|r| acc[r]),
-            bias.map(|b| &b[o..o + 8]),
-            out,
-        );
+    if R.is_multiple_of(8) {
+        for g in 0..R / 8 {
+            let out: &mut [f32; 8] = (&mut y[o + 8 * g..o + 8 * g + 8])
+                .try_into()
+                .unwrap_or_else(|_| unreachable!());
+            hsum8_avx512(
+                std::array::from_fn(|r| acc[8 * g + r]),
+                bias.map(|b| &b[o + 8 * g..o + 8 * g + 8]),
+                out,
+            );
+        }
     } else {
         for (r, a) in acc.iter().enumerate() {
             y[o + r] = _mm512_reduce_add_ps(*a) + bias.map_or(0.0, |b| b[o + r]);
@@ -268,24 +517,20 @@ unsafe fn rows_avx512<const R: usize>(
 #[allow(clippy::large_types_passed_by_value)] // inlined; by value keeps the accumulators in registers
 fn hsum8_avx512(acc: [std::arch::x86_64::__m512; 8], bias: Option<&[f32]>, out: &mut [f32; 8]) {
     use std::arch::x86_64::{
-        _mm256_add_ps, _mm256_castpd_ps, _mm256_hadd_ps, _mm256_loadu_ps, _mm256_permute2f128_ps,
-        _mm256_storeu_ps, _mm512_castps_pd, _mm512_castps512_ps256, _mm512_extractf64x4_pd,
+        _mm256_add_ps, _mm256_castpd_ps, _mm256_loadu_ps, _mm256_storeu_ps, _mm512_castps_pd,
+        _mm512_castps512_ps256, _mm512_extractf64x4_pd,
     };
-    let v: [_; 8] = std::array::from_fn(|r| {
-        _mm256_add_ps(
-            _mm512_castps512_ps256(acc[r]),
-            _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(acc[r]))),
-        )
-    });
-    let h01 = _mm256_hadd_ps(v[0], v[1]);
-    let h23 = _mm256_hadd_ps(v[2], v[3]);
-    let h45 = _mm256_hadd_ps(v[4], v[5]);
-    let h67 = _mm256_hadd_ps(v[6], v[7]);
-    let q0 = _mm256_hadd_ps(h01, h23);
-    let q1 = _mm256_hadd_ps(h45, h67);
+    // Three blend/swap/add levels leave row r's partial sums in lanes r and r + 8.
+    let m01 = merge_lanes::<0>(acc[0], acc[1]);
+    let m23 = merge_lanes::<0>(acc[2], acc[3]);
+    let m45 = merge_lanes::<0>(acc[4], acc[5]);
+    let m67 = merge_lanes::<0>(acc[6], acc[7]);
+    let q0 = merge_lanes::<1>(m01, m23);
+    let q1 = merge_lanes::<1>(m45, m67);
+    let o = merge_lanes::<2>(q0, q1);
     let s = _mm256_add_ps(
-        _mm256_permute2f128_ps::<0x20>(q0, q1),
-        _mm256_permute2f128_ps::<0x31>(q0, q1),
+        _mm512_castps512_ps256(o),
+        _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(o))),
     );
     let s = match bias {
         Some(b) => {
@@ -489,8 +734,18 @@ mod tests {
         /// AVX-512 kernel picks its chunk shift from the weight pointer).
         #[test]
         fn matvec_kernels_match_naive(
-            rows in 0usize..40,
-            n in prop_oneof![0usize..4, 0usize..70, Just(16usize), Just(32), Just(400)],
+            rows in prop_oneof![0usize..40, 0usize..70],
+            n in prop_oneof![
+                0usize..4,
+                0usize..70,
+                Just(16usize),
+                Just(32),
+                Just(400),
+                Just(36),
+                Just(300),
+                Just(17),
+                Just(1),
+            ],
             w_off in 0usize..16,
             x_off in 0usize..16,
             with_bias in any::<bool>(),
@@ -516,6 +771,47 @@ mod tests {
                         "{name}: rows {rows} n {n} offsets {w_off}/{x_off} row {o}: {} vs {r}",
                         y[o]
                     );
+                }
+            }
+        }
+    }
+
+    /// The short-row kernel (n = 36 and the other `16 P / Q` shapes it takes) against a naive
+    /// f64 loop at every pointer alignment, for row counts around its 16-row groups (the groups
+    /// it cannot read safely go through the per-row kernel).
+    #[test]
+    fn short_rows_match_naive() {
+        for n in [12usize, 20, 24, 28, 36, 40, 44, 56, 72, 88] {
+            for rows in [1usize, 15, 16, 17, 31, 32, 33, 47, 48, 49, 64, 100, 400] {
+                for w_off in 0..16 {
+                    let wbuf: Vec<f32> = (0..w_off + rows * n + 16)
+                        .map(|i| ((i * 37 % 101) as f32 - 50.0) / 50.0)
+                        .collect();
+                    let x: Vec<f32> = (0..n)
+                        .map(|i| ((i * 13 % 29) as f32 - 14.0) / 14.0)
+                        .collect();
+                    let b: Vec<f32> = (0..rows).map(|i| i as f32 * 0.1 - 3.0).collect();
+                    // Shift the slice so that every pointer alignment is seen.
+                    let a = (wbuf.as_ptr() as usize / 4) % 16;
+                    let start = (16 - a + w_off) % 16;
+                    let w = &wbuf[start..start + rows * n];
+                    for (name, k) in kernels() {
+                        for bias in [None, Some(&b[..])] {
+                            let mut y = vec![f32::NAN; rows];
+                            k(w, &x, bias, &mut y);
+                            for o in 0..rows {
+                                let r = bias.map_or(0.0, |b| f64::from(b[o]))
+                                    + (0..n)
+                                        .map(|i| f64::from(w[o * n + i]) * f64::from(x[i]))
+                                        .sum::<f64>();
+                                assert!(
+                                    (f64::from(y[o]) - r).abs() < 1e-4 * (1.0 + r.abs()),
+                                    "{name}: {rows}x{n} shift {w_off} row {o}: {} vs {r}",
+                                    y[o]
+                                );
+                            }
+                        }
+                    }
                 }
             }
         }
