@@ -6,7 +6,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::error::{NnError, Result, shape_err};
 use crate::init::{Init, init_params};
-use crate::linalg::{gemm, matvec};
+use crate::linalg::{gemm, matvec_act};
 use crate::params::{Param, Parameters};
 use crate::tensor::Tensor;
 
@@ -23,13 +23,30 @@ pub(crate) fn linear_apply(
     n_out: usize,
     out: &mut [f32],
 ) {
+    linear_apply_act(x, batch, w, bias, n_in, n_out, out, false);
+}
+
+/// [`linear_apply`] followed by a ReLU if `relu` (fused into the matrix-vector kernel's stores
+/// for small batches).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn linear_apply_act(
+    x: &[f32],
+    batch: usize,
+    w: &[f32],
+    bias: Option<&[f32]>,
+    n_in: usize,
+    n_out: usize,
+    out: &mut [f32],
+    relu: bool,
+) {
     if batch < MATVEC_MAX_BATCH {
         for b in 0..batch {
-            matvec(
+            matvec_act(
                 w,
                 &x[b * n_in..(b + 1) * n_in],
                 bias,
                 &mut out[b * n_out..(b + 1) * n_out],
+                relu,
             );
         }
         return;
@@ -43,6 +60,9 @@ pub(crate) fn linear_apply(
         None => out.fill(0.0),
     }
     gemm(batch, n_out, n_in, x, false, w, true, out, true, 1.0);
+    if relu {
+        Activation::Relu.apply_slice(out);
+    }
 }
 
 /// A fully connected layer `y = x Wᵀ + b`, with `W: [out, in]` and `b: [out]` (PyTorch's layout).
@@ -1405,7 +1425,9 @@ impl Layer {
         Ok(())
     }
 
-    /// Inference: `y = layer(x)` without caching, writing into reusable buffers.
+    /// Inference: `y = layer(x)` without caching, writing into reusable buffers. With
+    /// `then_relu`, a Linear layer also applies the ReLU that follows it (in the same pass);
+    /// other layers ignore the flag.
     pub(crate) fn infer(
         &self,
         x: &[f32],
@@ -1413,13 +1435,14 @@ impl Layer {
         y: &mut Vec<f32>,
         y_shape: &mut Vec<usize>,
         cols: &mut Vec<f32>,
+        then_relu: bool,
     ) -> Result<()> {
         self.shape_into(shape, y_shape)?;
         let n: usize = y_shape.iter().product();
         y.resize(n, 0.0);
         match self {
             Layer::Linear(l) => {
-                linear_apply(
+                linear_apply_act(
                     x,
                     shape[0],
                     l.weight.value.data(),
@@ -1427,6 +1450,7 @@ impl Layer {
                     l.in_features(),
                     l.out_features(),
                     y,
+                    then_relu,
                 );
                 Ok(())
             }

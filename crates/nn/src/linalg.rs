@@ -90,26 +90,45 @@ pub(crate) fn gemm(
 }
 
 /// `y[o] = bias[o] + sum_i w[o, i] * x[i]` with `w` row-major `[y.len(), x.len()]`.
+#[cfg(test)]
+pub(crate) fn matvec(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
+    matvec_act(w, x, bias, y, false);
+}
+
+/// `y[o] = bias[o] + sum_i w[o, i] * x[i]` with `w` row-major `[y.len(), x.len()]`, then
+/// `y = max(y, 0)` if `relu` (fused into the stores on the AVX-512 path, so a Linear + ReLU pair
+/// costs no second pass over `y`).
 ///
 /// This is the batch-1 path: faer is tuned for large blocks and reaches only ~1.5 GFLOP/s on a
 /// vector, while contiguous rows and wide dot products stream the weights at memory speed.
-pub(crate) fn matvec(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
+pub(crate) fn matvec_act(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32], relu: bool) {
     debug_assert_eq!(w.len(), x.len() * y.len());
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F, checked just above.
-            unsafe { matvec_avx512(w, x, bias, y) };
+            unsafe { matvec_avx512(w, x, bias, y, relu) };
             return;
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU supports AVX2 and FMA, checked just above.
             unsafe { matvec_avx2(w, x, bias, y) };
+            relu_slice(y, relu);
             return;
         }
     }
     matvec_body::<false>(w, x, bias, y);
+    relu_slice(y, relu);
+}
+
+/// `y = max(y, 0)` if `relu` (as [`Activation::Relu`](crate::Activation::Relu) computes it).
+fn relu_slice(y: &mut [f32], relu: bool) {
+    if relu {
+        for v in y {
+            *v = v.max(0.0);
+        }
+    }
 }
 
 /// `y[o] = bias[o] + w[o, :] · x` for every row `o`, AVX-512.
@@ -126,13 +145,14 @@ pub(crate) fn matvec(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) 
 /// reduced together by a transpose-add tree.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-fn matvec_avx512(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
+fn matvec_avx512(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32], relu: bool) {
     let n = x.len();
     let rows = y.len();
     if n == 0 {
         for (o, v) in y.iter_mut().enumerate() {
             *v = bias.map_or(0.0, |b| b[o]);
         }
+        relu_slice(y, relu);
         return;
     }
     let shift = if n.is_multiple_of(16) {
@@ -141,11 +161,11 @@ fn matvec_avx512(w: &[f32], x: &[f32], bias: Option<&[f32]>, y: &mut [f32]) {
         0
     };
     let span = Span::new(shift, n);
-    let (lo, hi) = short_rows_dispatch(w, x, bias, y).unwrap_or((rows, rows));
+    let (lo, hi) = short_rows_dispatch(w, x, bias, y, relu).unwrap_or((rows, rows));
     // SAFETY: 0..lo and hi..rows are row ranges of `y`; `span` covers 0..n.
     unsafe {
-        rows_range_avx512(w, x, bias, y, span, 0, lo);
-        rows_range_avx512(w, x, bias, y, span, hi, rows);
+        rows_range_avx512(w, x, bias, y, span, 0, lo, relu);
+        rows_range_avx512(w, x, bias, y, span, hi, rows, relu);
     }
 }
 
@@ -164,21 +184,22 @@ unsafe fn rows_range_avx512(
     span: Span,
     from: usize,
     to: usize,
+    relu: bool,
 ) {
     let mut o = from;
     while o + 8 <= to {
         // SAFETY: rows o..o + 8 are inside `w` (len rows * n) and `y`; `span` covers 0..n.
-        unsafe { rows_avx512::<8>(w, x, bias, y, o, span) };
+        unsafe { rows_avx512::<8>(w, x, bias, y, o, span, relu) };
         o += 8;
     }
     if o + 4 <= to {
         // SAFETY: as above, rows o..o + 4.
-        unsafe { rows_avx512::<4>(w, x, bias, y, o, span) };
+        unsafe { rows_avx512::<4>(w, x, bias, y, o, span, relu) };
         o += 4;
     }
     while o < to {
         // SAFETY: as above, row o.
-        unsafe { rows_avx512::<1>(w, x, bias, y, o, span) };
+        unsafe { rows_avx512::<1>(w, x, bias, y, o, span, relu) };
         o += 1;
     }
 }
@@ -191,6 +212,7 @@ fn short_rows_dispatch(
     x: &[f32],
     bias: Option<&[f32]>,
     y: &mut [f32],
+    relu: bool,
 ) -> Option<(usize, usize)> {
     let n = x.len();
     let s = (w.as_ptr() as usize / 4) % 16;
@@ -209,10 +231,10 @@ fn short_rows_dispatch(
         ($p:literal, $q:literal) => {
             match s {
                 // SAFETY: n == 16 P / Q, the pointer shift is S, groups g0..g1 read inside `w`.
-                0 => unsafe { short_rows_avx512::<$p, $q, 0>(w, x, bias, y, g0, g1) },
-                4 => unsafe { short_rows_avx512::<$p, $q, 4>(w, x, bias, y, g0, g1) },
-                8 => unsafe { short_rows_avx512::<$p, $q, 8>(w, x, bias, y, g0, g1) },
-                12 => unsafe { short_rows_avx512::<$p, $q, 12>(w, x, bias, y, g0, g1) },
+                0 => unsafe { short_rows_avx512::<$p, $q, 0>(w, x, bias, y, g0, g1, relu) },
+                4 => unsafe { short_rows_avx512::<$p, $q, 4>(w, x, bias, y, g0, g1, relu) },
+                8 => unsafe { short_rows_avx512::<$p, $q, 8>(w, x, bias, y, g0, g1, relu) },
+                12 => unsafe { short_rows_avx512::<$p, $q, 12>(w, x, bias, y, g0, g1, relu) },
                 _ => return None,
             }
         };
@@ -305,10 +327,11 @@ unsafe fn short_rows_avx512<const P: usize, const Q: usize, const S: usize>(
     y: &mut [f32],
     g0: usize,
     g1: usize,
+    relu: bool,
 ) {
     use std::arch::x86_64::{
         __m512, _mm512_add_ps, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_mask3_fmadd_ps,
-        _mm512_maskz_mul_ps, _mm512_mul_ps, _mm512_setzero_ps, _mm512_storeu_ps,
+        _mm512_maskz_mul_ps, _mm512_max_ps, _mm512_mul_ps, _mm512_setzero_ps, _mm512_storeu_ps,
     };
     const MAXV: usize = 13;
     let n = 16 * P / Q;
@@ -398,6 +421,9 @@ unsafe fn short_rows_avx512<const P: usize, const Q: usize, const S: usize>(
             // SAFETY: rows o..o + 16 exist, so does b[o..o + 16].
             out = _mm512_add_ps(out, unsafe { _mm512_loadu_ps(b[o..o + 16].as_ptr()) });
         }
+        if relu {
+            out = _mm512_max_ps(out, _mm512_setzero_ps());
+        }
         // SAFETY: rows o..o + 16 exist in `y`.
         unsafe { _mm512_storeu_ps(y[o..o + 16].as_mut_ptr(), out) };
     }
@@ -452,6 +478,7 @@ unsafe fn rows_avx512<const R: usize>(
     y: &mut [f32],
     o: usize,
     span: Span,
+    relu: bool,
 ) {
     use std::arch::x86_64::{
         __m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_maskz_loadu_ps, _mm512_reduce_add_ps,
@@ -500,11 +527,13 @@ unsafe fn rows_avx512<const R: usize>(
                 std::array::from_fn(|r| acc[8 * g + r]),
                 bias.map(|b| &b[o + 8 * g..o + 8 * g + 8]),
                 out,
+                relu,
             );
         }
     } else {
         for (r, a) in acc.iter().enumerate() {
-            y[o + r] = _mm512_reduce_add_ps(*a) + bias.map_or(0.0, |b| b[o + r]);
+            let v = _mm512_reduce_add_ps(*a) + bias.map_or(0.0, |b| b[o + r]);
+            y[o + r] = if relu { v.max(0.0) } else { v };
         }
     }
 }
@@ -515,10 +544,15 @@ unsafe fn rows_avx512<const R: usize>(
 #[target_feature(enable = "avx512f,avx2,fma")]
 #[inline]
 #[allow(clippy::large_types_passed_by_value)] // inlined; by value keeps the accumulators in registers
-fn hsum8_avx512(acc: [std::arch::x86_64::__m512; 8], bias: Option<&[f32]>, out: &mut [f32; 8]) {
+fn hsum8_avx512(
+    acc: [std::arch::x86_64::__m512; 8],
+    bias: Option<&[f32]>,
+    out: &mut [f32; 8],
+    relu: bool,
+) {
     use std::arch::x86_64::{
-        _mm256_add_ps, _mm256_castpd_ps, _mm256_loadu_ps, _mm256_storeu_ps, _mm512_castps_pd,
-        _mm512_castps512_ps256, _mm512_extractf64x4_pd,
+        _mm256_add_ps, _mm256_castpd_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_setzero_ps,
+        _mm256_storeu_ps, _mm512_castps_pd, _mm512_castps512_ps256, _mm512_extractf64x4_pd,
     };
     // Three blend/swap/add levels leave row r's partial sums in lanes r and r + 8.
     let m01 = merge_lanes::<0>(acc[0], acc[1]);
@@ -539,6 +573,11 @@ fn hsum8_avx512(acc: [std::arch::x86_64::__m512; 8], bias: Option<&[f32]>, out: 
             _mm256_add_ps(s, unsafe { _mm256_loadu_ps(b.as_ptr()) })
         }
         None => s,
+    };
+    let s = if relu {
+        _mm256_max_ps(s, _mm256_setzero_ps())
+    } else {
+        s
     };
     // SAFETY: `out` holds 8 floats.
     unsafe { _mm256_storeu_ps(out.as_mut_ptr(), s) };
@@ -706,21 +745,39 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// Every matvec kernel this CPU can run, by name.
-    fn kernels() -> Vec<(&'static str, fn(&[f32], &[f32], Option<&[f32]>, &mut [f32]))> {
-        let mut k: Vec<(&'static str, fn(&[f32], &[f32], Option<&[f32]>, &mut [f32]))> =
-            vec![("dispatch", matvec), ("portable", matvec_body::<false>)];
+    type Kernel = fn(&[f32], &[f32], Option<&[f32]>, &mut [f32], bool);
+
+    /// Every matvec kernel this CPU can run, by name, with the ReLU flag (the kernels without a
+    /// fused ReLU get it as a pass afterwards, as `matvec_act` does).
+    fn kernels() -> Vec<(&'static str, Kernel)> {
+        let mut k: Vec<(&'static str, Kernel)> = vec![
+            ("dispatch", matvec_act),
+            ("dispatch-then-relu", |w, x, b, y, relu| {
+                matvec(w, x, b, y);
+                relu_slice(y, relu);
+            }),
+            ("portable", |w, x, b, y, relu| {
+                matvec_body::<false>(w, x, b, y);
+                relu_slice(y, relu);
+            }),
+        ];
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: AVX-512F is present (checked just above).
-                k.push(("avx512", |w, x, b, y| unsafe { matvec_avx512(w, x, b, y) }));
+                k.push(("avx512", |w, x, b, y, relu| unsafe {
+                    matvec_avx512(w, x, b, y, relu);
+                }));
             }
             if std::arch::is_x86_feature_detected!("avx2")
                 && std::arch::is_x86_feature_detected!("fma")
             {
                 // SAFETY: AVX2 and FMA are present (checked just above).
-                k.push(("avx2", |w, x, b, y| unsafe { matvec_avx2(w, x, b, y) }));
+                k.push(("avx2", |w, x, b, y, relu| {
+                    // SAFETY: AVX2 and FMA are present (checked just above).
+                    unsafe { matvec_avx2(w, x, b, y) };
+                    relu_slice(y, relu);
+                }));
             }
         }
         k
@@ -749,6 +806,7 @@ mod tests {
             w_off in 0usize..16,
             x_off in 0usize..16,
             with_bias in any::<bool>(),
+            relu in any::<bool>(),
             seed in any::<u32>(),
         ) {
             let val = |i: usize, salt: u32| -> f32 {
@@ -762,10 +820,11 @@ mod tests {
             let bias = with_bias.then_some(&b[..]);
             for (name, k) in kernels() {
                 let mut y = vec![f32::NAN; rows];
-                k(w, x, bias, &mut y);
+                k(w, x, bias, &mut y, relu);
                 for o in 0..rows {
                     let r = bias.map_or(0.0, |b| b[o] as f64)
                         + (0..n).map(|i| w[o * n + i] as f64 * x[i] as f64).sum::<f64>();
+                    let r = if relu { r.max(0.0) } else { r };
                     prop_assert!(
                         (y[o] as f64 - r).abs() < 1e-5 * (1.0 + n as f64),
                         "{name}: rows {rows} n {n} offsets {w_off}/{x_off} row {o}: {} vs {r}",
@@ -796,14 +855,17 @@ mod tests {
                     let start = (16 - a + w_off) % 16;
                     let w = &wbuf[start..start + rows * n];
                     for (name, k) in kernels() {
-                        for bias in [None, Some(&b[..])] {
+                        for (bias, relu) in
+                            [(None, false), (Some(&b[..]), false), (Some(&b[..]), true)]
+                        {
                             let mut y = vec![f32::NAN; rows];
-                            k(w, &x, bias, &mut y);
+                            k(w, &x, bias, &mut y, relu);
                             for o in 0..rows {
                                 let r = bias.map_or(0.0, |b| f64::from(b[o]))
                                     + (0..n)
                                         .map(|i| f64::from(w[o * n + i]) * f64::from(x[i]))
                                         .sum::<f64>();
+                                let r = if relu { r.max(0.0) } else { r };
                                 assert!(
                                     (f64::from(y[o]) - r).abs() < 1e-4 * (1.0 + r.abs()),
                                     "{name}: {rows}x{n} shift {w_off} row {o}: {} vs {r}",

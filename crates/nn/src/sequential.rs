@@ -260,17 +260,27 @@ impl Sequential {
         let mut in_x = true;
         s.shape_a.clear();
         s.shape_a.extend_from_slice(x.shape());
-        for l in &self.layers {
+        let mut i = 0;
+        while i < self.layers.len() {
+            let l = &self.layers[i];
+            i += 1;
             if !in_x && l.infer_inplace(&mut s.a) {
                 l.shape_into(&s.shape_a, &mut s.shape_b)?;
                 std::mem::swap(&mut s.shape_a, &mut s.shape_b);
                 continue;
             }
+            // A Linear layer followed by a ReLU applies it in its own output pass (the ReLU
+            // keeps the shape, so it is simply skipped).
+            let fuse = matches!(l, Layer::Linear(_))
+                && matches!(self.layers.get(i), Some(Layer::Activation(a)) if a.kind() == Activation::Relu);
             let src: &[f32] = if in_x { x.data() } else { &s.a };
-            l.infer(src, &s.shape_a, &mut s.b, &mut s.shape_b, &mut s.cols)?;
+            l.infer(src, &s.shape_a, &mut s.b, &mut s.shape_b, &mut s.cols, fuse)?;
             std::mem::swap(&mut s.a, &mut s.b);
             std::mem::swap(&mut s.shape_a, &mut s.shape_b);
             in_x = false;
+            if fuse {
+                i += 1;
+            }
         }
         out.resize_to(&s.shape_a);
         if in_x {
