@@ -481,8 +481,8 @@ unsafe fn rows_avx512<const R: usize>(
     relu: bool,
 ) {
     use std::arch::x86_64::{
-        __m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_maskz_loadu_ps, _mm512_reduce_add_ps,
-        _mm512_setzero_ps,
+        __m512, _MM_HINT_T0, _mm_prefetch, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_maskz_loadu_ps,
+        _mm512_reduce_add_ps, _mm512_setzero_ps,
     };
     let n = x.len();
     // Chunk c of row r covers elements 16c - shift .. 16c - shift + 16 of the row. The base
@@ -504,7 +504,18 @@ unsafe fn rows_avx512<const R: usize>(
         if span.chunks > 1 {
             let last = 16 * (span.chunks - 1);
             let mut i = 16;
+            // Software prefetch of the next block, R lines per chunk step, in address order
+            // (the 8 row streams of a block start 8 new hardware-prefetch streams at every block
+            // boundary; measured ~1-3% on the 400 -> 300 actor layer, within the noise of the
+            // shared machine but won 5 of 7 alternating runs). Prefetches do not fault, so the
+            // lines past the end of `w` on the last block are harmless.
+            let nb = wb.wrapping_add(R * n);
             while i < last {
+                if R == 8 {
+                    for r in 0..R {
+                        _mm_prefetch::<_MM_HINT_T0>(nb.wrapping_add((i / 16 * R + r) * 16).cast());
+                    }
+                }
                 let xv = _mm512_loadu_ps(xb.wrapping_add(i));
                 for (r, a) in acc.iter_mut().enumerate() {
                     *a = _mm512_fmadd_ps(_mm512_loadu_ps(wb.wrapping_add(r * n + i)), xv, *a);
