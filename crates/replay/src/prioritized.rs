@@ -505,8 +505,12 @@ pub(crate) fn update_from_batch(
     slots.clear();
     sums.clear();
     // Validate every row first (nothing is applied on an error), computing each
-    // priority once; `mins` holds them meanwhile.
+    // priority once; `mins` holds them meanwhile. Each row also requests the min-tree
+    // leaf its update will write, paced by the `pow` so the misses overlap it.
     for (i, &td) in td_errors.iter().enumerate() {
+        if let Some(&slot) = batch.indices.get(i) {
+            index.min.prefetch_leaf(slot / GROUP);
+        }
         match index.td_priority(i, td) {
             Ok(p) => mins.push(p),
             Err(e) => {

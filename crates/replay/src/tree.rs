@@ -124,6 +124,14 @@ impl<O: Op> KTree<O> {
         (i < self.size).then(|| self.levels[0][i / K].0[i % K])
     }
 
+    /// Requests the cache line of leaf `i` (no-op past the end).
+    #[inline]
+    fn prefetch_leaf(&self, i: usize) {
+        if let Some(g) = self.levels[0].get(i / K) {
+            crate::storage::prefetch_line(std::ptr::from_ref(g).cast());
+        }
+    }
+
     /// Sets leaf `i` (must be `< size`) and recomputes its ancestors.
     #[inline]
     fn set_unchecked(&mut self, i: usize, v: f64) {
@@ -631,6 +639,12 @@ impl MinTree {
     /// Resets leaf `i` to +∞.
     pub fn reset(&mut self, i: usize) -> Result<(), ReplayError> {
         self.set(i, f64::INFINITY)
+    }
+
+    /// Requests the cache line of leaf `i`, ahead of an update (no-op past the end).
+    #[inline]
+    pub(crate) fn prefetch_leaf(&self, i: usize) {
+        self.t.prefetch_leaf(i);
     }
 
     #[inline]
