@@ -13,23 +13,10 @@ use crate::tensor::Tensor;
 /// Batches below this size take the matrix-vector path instead of faer.
 const MATVEC_MAX_BATCH: usize = 4;
 
-/// `out[b, :] = bias + w · x[b, :]` for `x: [batch, in]`, `w: [out, in]`, `out: [batch, out]`.
-pub(crate) fn linear_apply(
-    x: &[f32],
-    batch: usize,
-    w: &[f32],
-    bias: Option<&[f32]>,
-    n_in: usize,
-    n_out: usize,
-    out: &mut [f32],
-) {
-    linear_apply_act(x, batch, w, bias, n_in, n_out, out, false);
-}
-
-/// [`linear_apply`] followed by a ReLU if `relu` (fused into the matrix-vector kernel's stores
-/// for small batches).
+/// `out[b, :] = bias + w · x[b, :]` for `x: [batch, in]`, `w: [out, in]`, `out: [batch, out]`,
+/// followed by a ReLU if `relu` (fused into the matrix-vector kernel's stores for small batches).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn linear_apply_act(
+pub(crate) fn linear_apply(
     x: &[f32],
     batch: usize,
     w: &[f32],
@@ -139,6 +126,7 @@ impl Linear {
             self.in_features(),
             self.out_features(),
             out.data_mut(),
+            false,
         );
         Ok(out)
     }
@@ -1442,7 +1430,7 @@ impl Layer {
         y.resize(n, 0.0);
         match self {
             Layer::Linear(l) => {
-                linear_apply_act(
+                linear_apply(
                     x,
                     shape[0],
                     l.weight.value.data(),
