@@ -301,6 +301,52 @@ fn merge_lanes<const L: u32>(
     _mm512_add_ps(u, swap_lanes::<L>(t))
 }
 
+/// `v` rotated so that lane `c` holds lane `(c + rot) mod 16`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn canonical_lanes(v: std::arch::x86_64::__m512, rot: usize) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::{_mm512_permutexvar_ps, _mm512_set_epi32};
+    if rot.is_multiple_of(16) {
+        return v;
+    }
+    let r = (rot % 16) as i32;
+    let i = |c: i32| (c + r) & 15;
+    let idx = _mm512_set_epi32(
+        i(15),
+        i(14),
+        i(13),
+        i(12),
+        i(11),
+        i(10),
+        i(9),
+        i(8),
+        i(7),
+        i(6),
+        i(5),
+        i(4),
+        i(3),
+        i(2),
+        i(1),
+        i(0),
+    );
+    _mm512_permutexvar_ps(idx, v)
+}
+
+/// The sum of the 16 lanes in the order of the merge trees ([`merge_lanes`] 0 to 3: lanes
+/// `l ^ 1`, then `l ^ 2`, `l ^ 4`, `l ^ 8`), so that a row sums the same however it is reduced.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn hsum_pairwise(v: std::arch::x86_64::__m512) -> f32 {
+    use std::arch::x86_64::{_mm512_add_ps, _mm512_cvtss_f32};
+    let v = _mm512_add_ps(v, swap_lanes::<0>(v));
+    let v = _mm512_add_ps(v, swap_lanes::<1>(v));
+    let v = _mm512_add_ps(v, swap_lanes::<2>(v));
+    let v = _mm512_add_ps(v, swap_lanes::<3>(v));
+    _mm512_cvtss_f32(v)
+}
+
 /// Short rows, `n = 16 P / Q` (`Q` rows fill exactly `P` zmm vectors), 16 rows per group.
 ///
 /// Misaligned per-row chunks are what make short rows slow (every row starts at another lane, so
@@ -331,7 +377,7 @@ unsafe fn short_rows_avx512<const P: usize, const Q: usize, const S: usize>(
 ) {
     use std::arch::x86_64::{
         __m512, _mm512_add_ps, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_mask3_fmadd_ps,
-        _mm512_maskz_mul_ps, _mm512_max_ps, _mm512_mul_ps, _mm512_setzero_ps, _mm512_storeu_ps,
+        _mm512_max_ps, _mm512_setzero_ps, _mm512_storeu_ps,
     };
     const MAXV: usize = 13;
     let n = 16 * P / Q;
@@ -376,10 +422,12 @@ unsafe fn short_rows_avx512<const P: usize, const Q: usize, const S: usize>(
             // the row (caller's contract); no other vector is loaded.
             let ld = |j: usize| unsafe { _mm512_loadu_ps(pb.add(16 * j)) };
             let m0 = lane_mask(j0, lo, hi);
+            // fma onto +0, as the per-row kernel (so that zero products give the same zeros).
+            let zero = _mm512_setzero_ps();
             let mut acc = if m0 == 0xffff {
-                _mm512_mul_ps(ld(j0), xv[j0])
+                _mm512_fmadd_ps(ld(j0), xv[j0], zero)
             } else {
-                _mm512_maskz_mul_ps(m0, ld(j0), xv[j0])
+                _mm512_mask3_fmadd_ps(ld(j0), xv[j0], zero, m0)
             };
             unroll!(t in [1, 2, 3, 4, 5, 6] {
                 let j = j0 + t;
@@ -392,6 +440,9 @@ unsafe fn short_rows_avx512<const P: usize, const Q: usize, const S: usize>(
                     };
                 }
             });
+            // Element e of this row sits in lane (S + k n + e) mod 16: rotate so that lane c
+            // holds class c, as the per-row kernel does, so both give the same bits.
+            let acc = canonical_lanes(acc, (S + k * n) % 16);
             // Binary-counter merge tree over the 16 rows of the group.
             if k.is_multiple_of(2) {
                 l0 = acc;
@@ -482,7 +533,7 @@ unsafe fn rows_avx512<const R: usize>(
 ) {
     use std::arch::x86_64::{
         __m512, _MM_HINT_T0, _mm_prefetch, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_maskz_loadu_ps,
-        _mm512_reduce_add_ps, _mm512_setzero_ps,
+        _mm512_setzero_ps,
     };
     let n = x.len();
     // Chunk c of row r covers elements 16c - shift .. 16c - shift + 16 of the row. The base
@@ -529,6 +580,18 @@ unsafe fn rows_avx512<const R: usize>(
             }
         }
     }
+    // Lane l holds the elements of class (l - shift) mod 16; they are rotated so that lane c holds
+    // class c, whatever the pointer's alignment (results must not depend on where the allocator
+    // put `w`). For 8-row blocks with a shift that is a multiple of 4 (16-byte aligned
+    // allocations) the rotation commutes with the first two merge levels and is done after them,
+    // on 2 vectors instead of 8.
+    let late = R.is_multiple_of(8) && span.shift.is_multiple_of(4);
+    if span.shift != 0 && !late {
+        for a in &mut acc {
+            *a = canonical_lanes(*a, span.shift);
+        }
+    }
+    let rot = if late { span.shift } else { 0 };
     if R.is_multiple_of(8) {
         for g in 0..R / 8 {
             let out: &mut [f32; 8] = (&mut y[o + 8 * g..o + 8 * g + 8])
@@ -536,6 +599,7 @@ unsafe fn rows_avx512<const R: usize>(
                 .unwrap_or_else(|_| unreachable!());
             hsum8_avx512(
                 std::array::from_fn(|r| acc[8 * g + r]),
+                rot,
                 bias.map(|b| &b[o + 8 * g..o + 8 * g + 8]),
                 out,
                 relu,
@@ -543,8 +607,9 @@ unsafe fn rows_avx512<const R: usize>(
         }
     } else {
         for (r, a) in acc.iter().enumerate() {
-            let v = _mm512_reduce_add_ps(*a) + bias.map_or(0.0, |b| b[o + r]);
-            y[o + r] = if relu { v.max(0.0) } else { v };
+            let v = hsum_pairwise(*a) + bias.map_or(0.0, |b| b[o + r]);
+            // As `vmaxps(v, 0)` in the 8- and 16-row paths (0 for v <= 0 or NaN).
+            y[o + r] = if !relu || v > 0.0 { v } else { 0.0 };
         }
     }
 }
@@ -557,6 +622,7 @@ unsafe fn rows_avx512<const R: usize>(
 #[allow(clippy::large_types_passed_by_value)] // inlined; by value keeps the accumulators in registers
 fn hsum8_avx512(
     acc: [std::arch::x86_64::__m512; 8],
+    rot: usize,
     bias: Option<&[f32]>,
     out: &mut [f32; 8],
     relu: bool,
@@ -570,8 +636,11 @@ fn hsum8_avx512(
     let m23 = merge_lanes::<0>(acc[2], acc[3]);
     let m45 = merge_lanes::<0>(acc[4], acc[5]);
     let m67 = merge_lanes::<0>(acc[6], acc[7]);
-    let q0 = merge_lanes::<1>(m01, m23);
-    let q1 = merge_lanes::<1>(m45, m67);
+    // A rotation by a multiple of 4 commutes with the two levels above (lane pairs l ^ 1, l ^ 2
+    // stay pairs), so a caller may leave it to here (`rot`, 0 if already canonical).
+    debug_assert!(rot.is_multiple_of(4));
+    let q0 = canonical_lanes(merge_lanes::<1>(m01, m23), rot);
+    let q1 = canonical_lanes(merge_lanes::<1>(m45, m67), rot);
     let o = merge_lanes::<2>(q0, q1);
     let s = _mm256_add_ps(
         _mm512_castps512_ps256(o),
@@ -884,6 +953,38 @@ mod tests {
                                 );
                             }
                         }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The same weights and input give bit-identical outputs wherever the weights sit in memory:
+    /// a run's result must not depend on what the allocator returned (determinism across runs).
+    #[test]
+    fn matvec_is_independent_of_alignment() {
+        for n in [3usize, 12, 16, 17, 36, 64, 88, 300, 400] {
+            for rows in [1usize, 4, 9, 16, 17, 33, 64, 100] {
+                let vals: Vec<f32> = (0..rows * n)
+                    .map(|i| ((i * 37 % 101) as f32 - 50.0) / 49.0 + (i as f32) * 1e-3)
+                    .collect();
+                let x: Vec<f32> = (0..n)
+                    .map(|i| ((i * 13 % 29) as f32 - 14.0) / 13.0)
+                    .collect();
+                let b: Vec<f32> = (0..rows).map(|i| i as f32 * 0.1 - 3.0).collect();
+                let mut first: Option<Vec<u32>> = None;
+                for off in 0..16 {
+                    let mut buf = vec![0.0f32; rows * n + 32];
+                    let a = (buf.as_ptr() as usize / 4) % 16;
+                    let start = (16 - a + off) % 16;
+                    buf[start..start + rows * n].copy_from_slice(&vals);
+                    let w = &buf[start..start + rows * n];
+                    let mut y = vec![f32::NAN; rows];
+                    matvec_act(w, &x, Some(&b), &mut y, false);
+                    let bits: Vec<u32> = y.iter().map(|v| v.to_bits()).collect();
+                    match &first {
+                        None => first = Some(bits),
+                        Some(f) => assert_eq!(f, &bits, "{rows}x{n}: offset {off} differs"),
                     }
                 }
             }
