@@ -261,7 +261,8 @@ fn record_stride(cfg: &ReplayConfig) -> usize {
 /// record, padded to whole cache lines when that is cheap), so a one-step sample is a
 /// few adjacent cache lines in one page and nothing else. Every slot also keeps its full
 /// bookkeeping (reward, flags, episode id, step in the episode and generation stamp, the
-/// global push counter) in a separate, compact meta array, which n-step windows walk. Two slots are consecutive steps of one stream exactly when
+/// global push counter) in a separate, compact meta array, which n-step windows walk.
+/// Two slots are consecutive steps of one stream exactly when
 /// their stamps differ by one and their episode ids agree, which is how n-step targets
 /// avoid crossing episode boundaries and the write head.
 #[derive(Debug, Clone, PartialEq)]
@@ -375,11 +376,17 @@ impl Storage {
         self.write_hot(slot);
     }
 
+    /// Where the hot floats of `slot` start.
+    #[inline]
+    fn hot_offset(&self, slot: usize) -> usize {
+        slot * self.stride + 2 * self.cfg.obs_dim + self.cfg.act_dim
+    }
+
     /// Copies reward, flags and stamp of `meta[slot]` into the record's hot floats.
     #[inline]
     fn write_hot(&mut self, slot: usize) {
         let m = self.meta[slot];
-        let o = slot * self.stride + 2 * self.cfg.obs_dim + self.cfg.act_dim;
+        let o = self.hot_offset(slot);
         let flags = u32::from(m.terminated) | (u32::from(m.truncated) << 1);
         let hot = [
             m.reward,
@@ -394,7 +401,7 @@ impl Storage {
     /// lines a sample fetches anyway), equal to those of `meta[slot]`.
     #[inline]
     fn read_hot(&self, slot: usize) -> (f32, bool, bool, u64) {
-        let o = slot * self.stride + 2 * self.cfg.obs_dim + self.cfg.act_dim;
+        let o = self.hot_offset(slot);
         let h = &self.floats()[o..o + HOT];
         let flags = h[1].to_bits();
         let stamp = u64::from(h[2].to_bits()) | (u64::from(h[3].to_bits()) << 32);
@@ -599,7 +606,6 @@ impl Storage {
         }
         let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
         let data = self.floats();
-        let rec = 2 * od + ad;
         for row in start..end {
             let slot = batch.indices[row];
             let tg = nstep.target_unchecked(self, slot);
@@ -621,22 +627,26 @@ impl Storage {
             }
         }
         for row in start..end {
-            let (slot, last) = (batch.indices[row], batch.lasts[row]);
-            let o = slot * self.stride;
-            let r = &data[o..o + rec];
-            batch.obs[row * od..(row + 1) * od].copy_from_slice(&r[..od]);
-            batch.actions[row * ad..(row + 1) * ad].copy_from_slice(&r[od..od + ad]);
-            let n = last * self.stride + od + ad;
-            batch.next_obs[row * od..(row + 1) * od].copy_from_slice(&data[n..n + od]);
+            self.copy_row(batch, row, batch.indices[row], batch.lasts[row]);
         }
+    }
+
+    /// Copies obs and action of `slot`, and the next observation of `last`, into `row`.
+    #[inline]
+    fn copy_row(&self, batch: &mut Batch, row: usize, slot: usize, last: usize) {
+        let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
+        let data = self.floats();
+        let r = &data[slot * self.stride..][..od + ad];
+        batch.obs[row * od..(row + 1) * od].copy_from_slice(&r[..od]);
+        batch.actions[row * ad..(row + 1) * ad].copy_from_slice(&r[od..]);
+        let n = last * self.stride + od + ad;
+        batch.next_obs[row * od..(row + 1) * od].copy_from_slice(&data[n..n + od]);
     }
 
     /// [`fill_rows`](Self::fill_rows) for one-step targets, which need nothing but the
     /// records themselves. The target is [`NStep::target_unchecked`] with `n_max = 1`:
     /// reward r, n = 1, and discount γ, or 0 after a terminal.
     fn fill_one_step(&self, batch: &mut Batch, start: usize, end: usize, gamma: f32, part: Part) {
-        let (od, ad) = (self.cfg.obs_dim, self.cfg.act_dim);
-        let data = self.floats();
         for row in start..end {
             let slot = batch.indices[row];
             let (reward, terminated, _, stamp) = self.read_hot(slot);
@@ -647,14 +657,12 @@ impl Storage {
             batch.lasts[row] = slot;
             batch.stamps[row] = stamp;
             batch.parts[row] = part;
-            let r = &data[slot * self.stride..][..2 * od + ad];
-            batch.obs[row * od..(row + 1) * od].copy_from_slice(&r[..od]);
-            batch.actions[row * ad..(row + 1) * ad].copy_from_slice(&r[od..od + ad]);
-            batch.next_obs[row * od..(row + 1) * od].copy_from_slice(&r[od + ad..]);
+            self.copy_row(batch, row, slot, slot);
         }
     }
 
-    /// Hints the CPU to fetch every line of the record of `slot` (`slot < len`). The hint is `prefetcht2`: on `uniform_sample64_1e6` it measured
+    /// Hints the CPU to fetch every line of the record of `slot` (`slot < len`). The hint
+    /// is `prefetcht2`: on `uniform_sample64_1e6` it measured
     /// 3.2-3.4 µs against 3.7 µs with `prefetcht0`, 3.5 µs with `prefetcht1` and 7 µs
     /// with `prefetchnta`; a record is 5 lines from DRAM, and the lines in flight are
     /// bounded by L2's miss queue rather than L1's fill buffers.
