@@ -110,6 +110,7 @@ mod codec;
 pub mod dual;
 pub mod error;
 pub mod nstep;
+mod pow;
 pub mod prioritized;
 pub mod storage;
 pub mod tree;

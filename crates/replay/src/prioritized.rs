@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::codec::{self, KIND_PRIORITIZED, Reader, Writer};
 use crate::error::{ReplayError, config_err};
 use crate::nstep::NStep;
+use crate::pow::{pow, pow_in_place};
 use crate::storage::{Batch, Part, ReplayConfig, Storage, Transition};
 use crate::tree::{MinTree, SumTree, check_priority};
 
@@ -73,9 +74,11 @@ impl PerConfig {
         self.beta0 + (1.0 - self.beta0) * (step as f64 / self.beta_steps as f64)
     }
 
-    /// The priority of a TD error: (|δ| + ε)^α.
+    /// The priority of a TD error: (|δ| + ε)^α, within 2e-15 relative of the exact power
+    /// for |δ| < 1e6 at the default α and ε, and exact for α = 0 and α = 1. Batched
+    /// updates give the same bits on every CPU (see `per_update64_1e6`).
     pub fn priority(&self, td_error: f64) -> f64 {
-        (td_error.abs() + self.eps).powf(self.alpha)
+        pow(td_error.abs() + self.eps, self.alpha)
     }
 }
 
@@ -230,6 +233,23 @@ impl PerIndex {
         let p = self.cfg.priority(f64::from(td));
         check_priority(index, p)?;
         Ok(p)
+    }
+
+    /// Returns the update scratch vectors (emptied) after a failed batch update, and the
+    /// error for row `index`, whose TD error or priority `value` is not finite.
+    fn give_back(
+        &mut self,
+        slots: Vec<usize>,
+        sums: Vec<f64>,
+        mut mins: Vec<f64>,
+        index: usize,
+        value: f64,
+    ) -> ReplayError {
+        mins.clear();
+        self.upd_slots = slots;
+        self.upd_sum = sums;
+        self.upd_min = mins;
+        ReplayError::InvalidPriority { index, value }
     }
 
     pub(crate) fn write(&self, w: &mut Writer, len: usize) {
@@ -504,23 +524,22 @@ pub(crate) fn update_from_batch(
     let mut mins = std::mem::take(&mut index.upd_min);
     slots.clear();
     sums.clear();
-    // Validate every row first (nothing is applied on an error), computing each
-    // priority once; `mins` holds them meanwhile. Each row also requests the min-tree
-    // leaf its update will write, paced by the `pow` so the misses overlap it.
+    // Validate every row first (nothing is applied on an error). Each row requests the
+    // min-tree leaf its update will write, so the misses overlap the powers, which are
+    // taken for the whole batch at once (`pow_in_place`, SIMD); `mins` holds them.
     for (i, &td) in td_errors.iter().enumerate() {
         if let Some(&slot) = batch.indices.get(i) {
             index.min.prefetch_leaf(slot / GROUP);
         }
-        match index.td_priority(i, td) {
-            Ok(p) => mins.push(p),
-            Err(e) => {
-                mins.clear();
-                index.upd_slots = slots;
-                index.upd_sum = sums;
-                index.upd_min = mins;
-                return Err(e);
-            }
+        if !td.is_finite() {
+            return Err(index.give_back(slots, sums, mins, i, f64::from(td)));
         }
+        mins.push(f64::from(td).abs() + index.cfg.eps);
+    }
+    pow_in_place(&mut mins, index.cfg.alpha);
+    if let Some(i) = mins.iter().position(|&p| !p.is_finite()) {
+        let p = mins[i];
+        return Err(index.give_back(slots, sums, mins, i, p));
     }
     for (i, &p) in mins.iter().enumerate() {
         if batch.parts[i] != part && batch.parts[i] != Part::Main {

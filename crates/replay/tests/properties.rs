@@ -157,6 +157,12 @@ enum PerOp {
     Zero(usize),
 }
 
+/// Whether a priority is within 1e-14 relative of the model's (the buffer's `x^α`
+/// is within 2e-15 of the exact power; `f64::powf` within 1 ulp).
+fn close(got: Option<f64>, want: f64) -> bool {
+    got.is_some_and(|g| (g - want).abs() <= 1e-14 * want)
+}
+
 fn per_op() -> impl Strategy<Value = PerOp> {
     prop_oneof![
         5 => Just(PerOp::Push),
@@ -246,9 +252,9 @@ proptest! {
             let total: f64 = model_p.iter().sum();
             prop_assert!((buf.total_priority() - total).abs() <= 1e-9 * total.max(1.0));
             for (i, &p) in model_p.iter().enumerate() {
-                prop_assert_eq!(buf.priority(i), Some(p));
+                prop_assert!(close(buf.priority(i), p), "slot {}: {:?} vs {}", i, buf.priority(i), p);
             }
-            prop_assert_eq!(buf.max_priority(), max_p);
+            prop_assert!(close(Some(buf.max_priority()), max_p));
         }
     }
 }
@@ -378,7 +384,7 @@ proptest! {
                 prop_assert_eq!(applied, m - expect_fail);
                 let p2 = (2.0f64 + 1e-6).powf(0.6);
                 for row in 0..m - expect_fail {
-                    prop_assert_eq!(buf.priority(batch.indices()[row]), Some(p2));
+                    prop_assert!(close(buf.priority(batch.indices()[row]), p2));
                 }
                 // Slots sampled only as failure rows keep their old success priority.
                 for (i, b) in before.iter().enumerate() {
