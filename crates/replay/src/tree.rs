@@ -490,55 +490,68 @@ impl SumTree {
 /// One step of a descent: the child of a positive node whose range holds `u` (not NaN,
 /// not negative), and the query relative to that child.
 ///
-/// The ranges come from the inclusive prefix sums `P_c = s_0 + … + s_c` of the group,
-/// formed by a log-step scan (3 rounds of "add the value d lanes to the left", d = 1, 2,
-/// 4). The child is the first *positive* child with `u < P_c`: the scan associates each
-/// `P_c` differently, so in floating point `P_c` may exceed `P_{c+1}` by an ulp, and
-/// without the positivity test a zero-mass child after the last positive one could be
-/// picked. The query relative to the child is `u - P_{c-1}`, clamped at 0 for the same
-/// reason. If no child qualifies (round-off, or a query at the total), the last positive
-/// child is taken and the query set to `f64::MAX`, which selects the last positive leaf
-/// below it; the node is positive, so such a child exists.
+/// The ranges come from the inclusive prefix sums of the group, summed in order:
+/// `P_0 = s_0`, `P_c = P_{c-1} + s_c`. Since every `s_c ≥ 0`, rounding keeps them
+/// non-decreasing, and a zero-mass child has `P_c = P_{c-1}` exactly, so it can never
+/// be the first child with `u < P_c`, which is the one taken. The query relative to it
+/// is `u - P_{c-1}`, clamped at 0. If no child qualifies (the parent's value is the
+/// group's pairwise sum, which can round above `P_7`, or a query at the total), the last
+/// positive child is taken and the query set to `f64::MAX`, which selects the last
+/// positive leaf below it; the node is positive, so such a child exists.
 ///
 /// There is no data-dependent branch: a scan that branches on each child mispredicts
-/// about once per level, and `find_many` spent ~20 cycles a level in it (1.95 µs for 64
-/// queries in a 10^3-leaf tree that sits in L1; 1.1 µs now). [`select_avx512`] is the
-/// same arithmetic in one register, bit for bit, so results do not depend on the CPU.
+/// about once per level. [`select_avx512`] is the same arithmetic, every lane forming
+/// its `P_c` in the same order, so results are bit for bit those of this version and do
+/// not depend on the CPU.
 #[inline]
 fn select(grp: &[f64; K], u: f64) -> (usize, f64) {
-    let mut p = *grp;
-    for d in [1, 2, 4] {
-        let q = p;
-        for c in 0..K {
-            p[c] = q[c] + if c >= d { q[c - d] } else { 0.0 };
-        }
+    let (mut p, mut before, mut chosen) = (0.0, 0.0, 0);
+    for &v in grp {
+        p += v;
+        // Monotone P: the children with P_c <= u are exactly those before the chosen one.
+        let passed = p <= u;
+        before = if passed { p } else { before };
+        chosen += usize::from(passed);
     }
-    let mut hits = 0u32;
-    for c in 0..K {
-        hits |= u32::from(u < p[c] && grp[c] > 0.0) << c;
-    }
-    let chosen = hits.trailing_zeros() as usize;
-    let before = if chosen == 0 || chosen >= K {
-        0.0
-    } else {
-        p[chosen - 1]
-    };
     pick(grp, chosen, u, before)
 }
 
 /// The end of a select: `chosen` (`>= K` when no child qualified) and `P_{chosen-1}`.
-#[inline]
+/// Always inlined: as a call from `select_avx512` it costs a `vzeroupper` and spills.
+#[allow(clippy::inline_always)]
+#[inline(always)]
 fn pick(grp: &[f64; K], chosen: usize, u: f64, before: f64) -> (usize, f64) {
     if chosen >= K {
-        let last = grp.iter().rposition(|&v| v > 0.0).unwrap_or(K - 1);
-        return (last, f64::MAX);
+        return past_the_end(grp);
     }
     let rest = u - before;
     (chosen, if rest < 0.0 { 0.0 } else { rest })
 }
 
-/// [`select`] with AVX-512F: the scan is three lane shifts (`valignq` against zero) and
-/// adds, the choice two compares and a trailing-zero count.
+/// Eight zeros then eight ones: the window starting at `8 - j` has ones in lanes `j..8`.
+#[cfg(target_arch = "x86_64")]
+const SCAN_MASKS: [f64; 2 * K] = [
+    0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0,
+];
+
+/// The rare end of a select where no child's range holds the query: the last positive
+/// child, and `f64::MAX` as the query below it. Out of line, so that the common path
+/// does not load the group's values for it.
+#[cold]
+#[inline(never)]
+fn past_the_end(grp: &[f64; K]) -> (usize, f64) {
+    let last = grp.iter().rposition(|&v| v > 0.0).unwrap_or(K - 1);
+    (last, f64::MAX)
+}
+
+/// [`select`] with AVX-512F. Lane c forms `P_c` by adding `s_1, …, s_c` in turn to
+/// `s_0`: step j is one fused multiply-add `P + M_j · s_j` with `s_j` broadcast from
+/// memory and `M_j` a constant 0/1 vector (1 in lanes `j..8`). `1 · s + P` rounds as
+/// `s + P` does and `0 · s + P` is `P` (but for the sign of a zero sum, which changes no
+/// comparison and no `u - P`), so the sums are bit for bit the sequential ones. This
+/// scan needs no shuffle: a log-step scan needed three, plus a positivity test, and the
+/// shuffle port was the bottleneck (~12 cycles a select). Masked adds would do the same
+/// arithmetic, but the compiler turns them back into shuffles and blends.
 ///
 /// # Safety
 /// The CPU supports AVX-512F.
@@ -547,30 +560,23 @@ fn pick(grp: &[f64; K], chosen: usize, u: f64, before: f64) -> (usize, f64) {
 #[inline]
 unsafe fn select_avx512(grp: &Group, u: f64) -> (usize, f64) {
     use std::arch::x86_64::{
-        _CMP_GT_OQ, _CMP_LT_OQ, _mm512_add_pd, _mm512_alignr_epi64, _mm512_castpd_si512,
-        _mm512_castsi512_pd, _mm512_cmp_pd_mask, _mm512_cvtsd_f64, _mm512_load_pd,
-        _mm512_maskz_permutexvar_pd, _mm512_set1_epi64, _mm512_set1_pd, _mm512_setzero_pd,
-        _mm512_setzero_si512,
+        _CMP_LT_OQ, _mm512_cmp_pd_mask, _mm512_fmadd_pd, _mm512_loadu_pd, _mm512_set1_pd,
+        _mm512_storeu_pd,
     };
-    let z = _mm512_setzero_si512();
-    // SAFETY: `Group` is 64-byte aligned and holds 8 f64.
-    let g = unsafe { _mm512_load_pd(grp.0.as_ptr()) };
-    // Lane c gets lane c - d (zero for c < d): valignq of (p : 0) by 8 - d lanes.
-    let mut p = g;
-    let q = _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(_mm512_castpd_si512(p), z));
-    p = _mm512_add_pd(p, q);
-    let q = _mm512_castsi512_pd(_mm512_alignr_epi64::<6>(_mm512_castpd_si512(p), z));
-    p = _mm512_add_pd(p, q);
-    let q = _mm512_castsi512_pd(_mm512_alignr_epi64::<4>(_mm512_castpd_si512(p), z));
-    p = _mm512_add_pd(p, q);
+    let g = &grp.0;
+    let mut p = _mm512_set1_pd(g[0]);
+    for (j, &v) in g.iter().enumerate().skip(1) {
+        // SAFETY: `MASKS[8 - j..16 - j]` is 8 f64 in bounds (j in 1..8).
+        let m = unsafe { _mm512_loadu_pd(SCAN_MASKS[K - j..].as_ptr()) };
+        p = _mm512_fmadd_pd(m, _mm512_set1_pd(v), p);
+    }
     let above = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_set1_pd(u), p);
-    let positive = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(g, _mm512_setzero_pd());
-    let chosen = (above & positive).trailing_zeros() as usize;
-    // P_{chosen-1} in lane 0, or 0 when chosen is 0 or K (mask off).
-    let idx = _mm512_set1_epi64(chosen as i64 - 1);
-    let keep = u8::from(chosen > 0 && chosen < K);
-    let before = _mm512_cvtsd_f64(_mm512_maskz_permutexvar_pd(keep, idx, p));
-    pick(&grp.0, chosen, u, before)
+    let chosen = (u32::from(above) | 1 << K).trailing_zeros() as usize;
+    // sums[c + 1] = P_c and sums[0] = 0, so P_{chosen-1} is sums[chosen].
+    let mut sums = [0.0f64; K + 1];
+    // SAFETY: `sums[1..]` holds 8 f64; the store is unaligned.
+    unsafe { _mm512_storeu_pd(sums[1..].as_mut_ptr(), p) };
+    pick(g, chosen, u, sums[chosen])
 }
 
 /// A min tree: O(log_8 n) leaf update and the minimum over all leaves in O(1).
