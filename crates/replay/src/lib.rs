@@ -61,7 +61,9 @@
 //!
 //! Prioritized replay (Schaul et al. 2016, eqs. 1–2; PAPERS.md §4):
 //!
-//! * p_i = (|δ_i| + ε)^α, P(i) = p_i / Σ_k p_k;
+//! * p_i = (|δ_i| + ε)^α, P(i) = p_i / Σ_k p_k (the power of a batch is taken in
+//!   SIMD, within 2e-15 relative of the exact value and with the same bits on every
+//!   CPU; exact for α = 0 and α = 1);
 //! * stratified sampling: [0, Σp) is cut into m equal segments with one uniform draw each;
 //! * w_i = (N·P(i))^−β / max_j w_j, with β annealed linearly from β0 to 1;
 //! * a new transition gets the running max priority (1 at the start).
@@ -82,7 +84,8 @@
 //!    mass, so they are unreachable (`round_off_never_leaves_the_positive_leaves`,
 //!    `never_returns_empty_slots`).
 //! 2. **A zero-priority item sampled.** Only a child with positive mass can be chosen,
-//!    at every level, even where the prefix sums of a group round unevenly
+//!    at every level: a group's prefix sums are formed in order, so a zero child's sum
+//!    equals its predecessor's exactly and its range is empty, whatever the rounding
 //!    (`zero_leaves_are_never_found`, `zero_priority_never_sampled`,
 //!    `select_versions_agree`).
 //! 3. **The last leaf never sampled.** Capacities need not be powers of two; the padded
