@@ -269,6 +269,10 @@ fn bench_dual(c: &mut Criterion) {
 /// requested first (`prefetcht2`, the best hint measured) and then copied out, with a
 /// xorshift for the indices and no bookkeeping at all. No sampler that reads the data
 /// from DRAM can beat it; `uniform_sample64_1e6` is reported against it.
+///
+/// The same gather reading only the first 1-4 lines of each record
+/// (`floor_gather64_{64,128,192,256}B_1e6`) shows how the floor grows with the bytes a
+/// row needs: a transition of obs 36, act 4 needs 304 bytes, 5 lines.
 #[cfg(all(target_os = "linux", target_arch = "x86_64"))]
 fn bench_floor(c: &mut Criterion) {
     use std::arch::x86_64::{_MM_HINT_T2, _mm_prefetch};
@@ -300,26 +304,34 @@ fn bench_floor(c: &mut Criterion) {
     let mut out = vec![0.0f32; BATCH * REC];
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
     let mut idx = [0usize; BATCH];
-    c.bench_function("floor_gather64_320B_1e6", |b| {
-        b.iter(|| {
-            for i in &mut idx {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                *i = (state % CAP as u64) as usize;
-                for line in 0..REC / 16 {
-                    // SAFETY: a prefetch is a hint and never faults.
-                    unsafe {
-                        _mm_prefetch::<_MM_HINT_T2>(data[*i * REC + 16 * line..].as_ptr().cast());
-                    };
+    for lines in [1, 2, 3, 4, 5] {
+        // The 5-line gather copies the 76 floats of a transition; the shorter ones
+        // copy the lines they read.
+        let copy = (16 * lines).min(76);
+        let name = format!("floor_gather64_{}B_1e6", 64 * lines);
+        c.bench_function(&name, |b| {
+            b.iter(|| {
+                for i in &mut idx {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    *i = (state % CAP as u64) as usize;
+                    for line in 0..lines {
+                        // SAFETY: a prefetch is a hint and never faults.
+                        unsafe {
+                            _mm_prefetch::<_MM_HINT_T2>(
+                                data[*i * REC + 16 * line..].as_ptr().cast(),
+                            );
+                        };
+                    }
                 }
-            }
-            for (r, &i) in idx.iter().enumerate() {
-                out[r * REC..r * REC + 76].copy_from_slice(&data[i * REC..i * REC + 76]);
-            }
-            black_box(out[7])
+                for (r, &i) in idx.iter().enumerate() {
+                    out[r * REC..r * REC + copy].copy_from_slice(&data[i * REC..i * REC + copy]);
+                }
+                black_box(out[7])
+            });
         });
-    });
+    }
 }
 
 #[cfg(not(all(target_os = "linux", target_arch = "x86_64")))]
