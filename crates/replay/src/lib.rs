@@ -74,6 +74,19 @@
 //! n = min(n_max, steps to the end of the stored episode):
 //! y_t = Σ_{k=0}^{n−1} γ^k r_{t+k} + γ^n (1 − d) Q'(s_{t+n}). See [`nstep`].
 //!
+//! ## Performance
+//!
+//! At capacity 10^6, obs 36, act 4, batch 64 (`cargo bench -p kestrel-replay --bench
+//! replay`; the figures of one idle 2-core VM, in `BENCHMARKS.md` with the cpprb anchor
+//! of the same runs):
+//!
+//! * prioritized sample + priority update (`per_sample64_update64_1e6`): 9.2–9.5 µs,
+//!   cpprb 96 µs;
+//! * push (`uniform_push_1e6_full`, `per_push_1e6_full`): 60–75 ns;
+//! * uniform sample (`uniform_sample64_1e6`): 3.4 µs, against 2.3 µs for the bare
+//!   gather of 64 random 320-byte records (`floor_gather64_320B_1e6`), which no sampler
+//!   can beat: at this size a sample is DRAM-bound.
+//!
 //! ## Bugs that cannot happen here
 //!
 //! Each has a regression test (named in parentheses).
