@@ -87,6 +87,12 @@
 //!   gather of 64 random 320-byte records (`floor_gather64_320B_1e6`), which no sampler
 //!   can beat: at this size a sample is DRAM-bound.
 //!
+//! These times follow the machine's memory latency. On a VM whose random DRAM access is
+//! 2.5–3× slower (AMD EPYC, AVX2 only), PER sample + update took 18.7–32.8 µs against
+//! cpprb's 209–326 µs in the same runs (0.07–0.10× in 4 of 5), push 82–158 ns, and the
+//! uniform sample 8.2–9.0 µs against a floor of 5.7–6.8 µs: compare with the anchor and
+//! the floor bench of the same run, not with absolute numbers.
+//!
 //! ## Bugs that cannot happen here
 //!
 //! Each has a regression test (named in parentheses).
