@@ -384,8 +384,25 @@ impl SumTree {
             unsafe { self.descend_avx512(us, out, found) };
             return Ok(());
         }
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2_fma() {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            unsafe { self.descend_avx2(us, out, found) };
+            return Ok(());
+        }
         self.descend(us, out, |g, u| select(&g.0, u), found);
         Ok(())
+    }
+
+    /// The level-by-level descent of [`find_many`](Self::find_many) with AVX2 and FMA.
+    ///
+    /// # Safety
+    /// The CPU supports AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn descend_avx2(&self, us: &mut [f64], out: &mut [usize], found: impl FnMut(usize)) {
+        // SAFETY: the caller guarantees AVX2 and FMA.
+        self.descend(us, out, |g, u| unsafe { select_avx2(g, u) }, found);
     }
 
     /// The level-by-level descent of [`find_many`](Self::find_many) with AVX-512.
@@ -458,7 +475,23 @@ impl SumTree {
             // SAFETY: the CPU supports AVX-512F, checked just above.
             return Some(unsafe { self.descend_one_avx512(u) });
         }
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2_fma() {
+            // SAFETY: the CPU supports AVX2 and FMA, checked just above.
+            return Some(unsafe { self.descend_one_avx2(u) });
+        }
         Some(self.descend_one(u, |g, u| select(&g.0, u)))
+    }
+
+    /// [`find`](Self::find)'s descent with AVX2 and FMA.
+    ///
+    /// # Safety
+    /// The CPU supports AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn descend_one_avx2(&self, u: f64) -> usize {
+        // SAFETY: the caller guarantees AVX2 and FMA.
+        self.descend_one(u, |g, u| unsafe { select_avx2(g, u) })
     }
 
     /// [`find`](Self::find)'s descent with AVX-512.
@@ -577,6 +610,70 @@ unsafe fn select_avx512(grp: &Group, u: f64) -> (usize, f64) {
     // SAFETY: `sums[1..]` holds 8 f64; the store is unaligned.
     unsafe { _mm512_storeu_pd(sums[1..].as_mut_ptr(), p) };
     pick(g, chosen, u, sums[chosen])
+}
+
+/// Whether [`select_avx2`] can run: AVX2 and FMA (CPUs without AVX-512, such as AMD
+/// before Zen 4).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn has_avx2_fma() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+}
+
+/// [`select`] with AVX2 and FMA: [`select_avx512`]'s arithmetic in two 4-lane halves.
+/// The low half forms `P_0..P_3` with three masked FMAs; the high half forms `P_4..P_7`
+/// by adding `s_1, s_2, s_3` to `s_0` in all its lanes (so it holds `P_3` bit for bit),
+/// then four masked FMAs. The halves are independent (no cross-lane shuffle), and every
+/// lane adds the same values in the same order as the portable scan, so the results are
+/// bit for bit equal. On an AVX2-only AMD EPYC, `find_many` of 64 queries took
+/// 1.8–3.0 µs against 2.4–4.1 µs with the portable scan in a 1000-leaf tree (all in
+/// cache), and 3.4–6.3 µs against 4.6–8.7 µs at 10^6 leaves (three interleaved runs).
+///
+/// # Safety
+/// The CPU supports AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn select_avx2(grp: &Group, u: f64) -> (usize, f64) {
+    use std::arch::x86_64::{
+        _CMP_LT_OQ, _mm256_add_pd, _mm256_andnot_pd, _mm256_cmp_pd, _mm256_cvtsd_f64,
+        _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_max_pd, _mm256_movemask_pd, _mm256_permute_pd,
+        _mm256_permute2f128_pd, _mm256_set1_pd,
+    };
+    let g = &grp.0;
+    let mut lo = _mm256_set1_pd(g[0]);
+    let mut hi = lo;
+    // Index loops with constant bounds (unrolled): `enumerate().skip()` became a call.
+    for j in 1..4 {
+        let v = _mm256_set1_pd(g[j]);
+        // SAFETY: `MASKS[8 - j..12 - j]` is 4 f64 in bounds (j in 1..4); ones in lanes j..4.
+        let m = unsafe { _mm256_loadu_pd(SCAN_MASKS[K - j..].as_ptr()) };
+        lo = _mm256_fmadd_pd(m, v, lo);
+        hi = _mm256_add_pd(hi, v);
+    }
+    for j in 4..K {
+        let v = g[j];
+        // SAFETY: `MASKS[12 - j..16 - j]` is 4 f64 in bounds (j in 4..8); ones in high
+        // lanes j - 4..4, that is in children j..8.
+        let m = unsafe { _mm256_loadu_pd(SCAN_MASKS[K + 4 - j..].as_ptr()) };
+        hi = _mm256_fmadd_pd(m, _mm256_set1_pd(v), hi);
+    }
+    let uv = _mm256_set1_pd(u);
+    let (above_lo, above_hi) = (
+        _mm256_cmp_pd::<_CMP_LT_OQ>(uv, lo),
+        _mm256_cmp_pd::<_CMP_LT_OQ>(uv, hi),
+    );
+    let bits = _mm256_movemask_pd(above_lo) | _mm256_movemask_pd(above_hi) << 4;
+    let chosen = (bits.cast_unsigned() | 1 << K).trailing_zeros() as usize;
+    // P_{chosen-1} is the largest P_c <= u (P is non-decreasing; +0 when none is),
+    // taken as a lane maximum instead of a store and a read back at a variable index.
+    let passed = _mm256_max_pd(
+        _mm256_andnot_pd(above_lo, lo),
+        _mm256_andnot_pd(above_hi, hi),
+    );
+    let m = _mm256_max_pd(passed, _mm256_permute2f128_pd::<1>(passed, passed));
+    let m = _mm256_max_pd(m, _mm256_permute_pd::<0b0101>(m));
+    pick(g, chosen, u, _mm256_cvtsd_f64(m))
 }
 
 /// A min tree: O(log_8 n) leaf update and the minimum over all leaves in O(1).
@@ -850,7 +947,7 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(512))]
 
-        /// The AVX-512 select equals the portable one bit for bit, and both pick a
+        /// The AVX-512 and AVX2 selects equal the portable one bit for bit, and all pick a
         /// positive child whose range holds the query (the first positive child whose
         /// running sum exceeds it, by a sequential brute-force scan, away from ties).
         #[test]
@@ -879,6 +976,13 @@ mod tests {
                 let (c2, rest2) = unsafe { select_avx512(&Group(g), u) };
                 prop_assert_eq!(c2, c);
                 prop_assert_eq!(rest2.to_bits(), rest.to_bits());
+            }
+            #[cfg(target_arch = "x86_64")]
+            if has_avx2_fma() {
+                // SAFETY: AVX2 and FMA are available, checked just above.
+                let (c3, rest3) = unsafe { select_avx2(&Group(g), u) };
+                prop_assert_eq!(c3, c);
+                prop_assert_eq!(rest3.to_bits(), rest.to_bits());
             }
         }
     }
