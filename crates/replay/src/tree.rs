@@ -533,8 +533,8 @@ impl SumTree {
 /// positive leaf below it; the node is positive, so such a child exists.
 ///
 /// There is no data-dependent branch: a scan that branches on each child mispredicts
-/// about once per level. [`select_avx512`] is the same arithmetic, every lane forming
-/// its `P_c` in the same order, so results are bit for bit those of this version and do
+/// about once per level. [`select_avx512`] and [`select_avx2`] are the same arithmetic,
+/// every lane forming its `P_c` in the same order, so results are bit for bit those of this version and do
 /// not depend on the CPU.
 #[inline]
 fn select(grp: &[f64; K], u: f64) -> (usize, f64) {
@@ -623,8 +623,8 @@ fn has_avx2_fma() -> bool {
 /// [`select`] with AVX2 and FMA: [`select_avx512`]'s arithmetic in two 4-lane halves.
 /// The low half forms `P_0..P_3` with three masked FMAs; the high half forms `P_4..P_7`
 /// by adding `s_1, s_2, s_3` to `s_0` in all its lanes (so it holds `P_3` bit for bit),
-/// then four masked FMAs. The halves are independent (no cross-lane shuffle), and every
-/// lane adds the same values in the same order as the portable scan, so the results are
+/// then four masked FMAs. The two scans are independent (no shuffle; one cross-lane
+/// shuffle comes after, in the lane maximum that gives `P_{chosen-1}`), and every lane adds the same values in the same order as the portable scan, so the results are
 /// bit for bit equal. On an AVX2-only AMD EPYC, `find_many` of 64 queries took
 /// 1.8–3.0 µs against 2.4–4.1 µs with the portable scan in a 1000-leaf tree (all in
 /// cache), and 3.4–6.3 µs against 4.6–8.7 µs at 10^6 leaves (three interleaved runs).
@@ -652,11 +652,11 @@ unsafe fn select_avx2(grp: &Group, u: f64) -> (usize, f64) {
         hi = _mm256_add_pd(hi, v);
     }
     for j in 4..K {
-        let v = g[j];
+        let v = _mm256_set1_pd(g[j]);
         // SAFETY: `MASKS[12 - j..16 - j]` is 4 f64 in bounds (j in 4..8); ones in high
         // lanes j - 4..4, that is in children j..8.
         let m = unsafe { _mm256_loadu_pd(SCAN_MASKS[K + 4 - j..].as_ptr()) };
-        hi = _mm256_fmadd_pd(m, _mm256_set1_pd(v), hi);
+        hi = _mm256_fmadd_pd(m, v, hi);
     }
     let uv = _mm256_set1_pd(u);
     let (above_lo, above_hi) = (
