@@ -40,5 +40,15 @@ pub use kestrel_raycast as raycast;
 pub use kestrel_replay as replay;
 pub use kestrel_value as value;
 
+pub mod error;
+pub mod eval;
+pub mod plot;
+pub mod policy;
+pub mod progress;
 pub mod registry;
+pub mod report;
+pub mod reproduce;
+pub mod sweep;
 pub mod train;
+
+pub use error::Error;

@@ -4,11 +4,19 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use clap::{Parser, Subcommand};
-use kestrel::registry::{self, describe_space, envs, make_env};
+use clap::{Args, Parser, Subcommand};
+use kestrel::eval::{EvalOptions, evaluate_run};
+use kestrel::progress::Progress;
+use kestrel::registry::{describe_space, envs, make_env};
+use kestrel::reproduce::run::{Job, Selection, paper_jobs, run_jobs};
+use kestrel::reproduce::{BudgetOverrides, Mode, paper, paper_ids};
+use kestrel::sweep::{Shard, Spec, slurm_script};
 use kestrel::train::{TrainOutcome, TrainRequest};
 
 /// Reinforcement learning for drones: simulators, learners and paper reproductions.
+///
+/// Without a subcommand, runs the main job: `reproduce all --quick` (every reproduced
+/// paper on its quick budget, in about ten minutes on two cores), into `runs/<date>/`.
 #[derive(Debug, Parser)]
 #[command(name = "kestrel", version, about)]
 struct Cli {
@@ -74,6 +82,59 @@ enum Command {
         #[arg(long)]
         steps: Option<u64>,
     },
+    /// Evaluate a trained run deterministically: the return and every metric its env
+    /// reports, as a table and as CSV.
+    Eval {
+        /// The run directory (written by `train --run-dir`, `reproduce` or `sweep`).
+        run_dir: PathBuf,
+        /// Episodes.
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        /// Episode `k` resets the env with seed `seed + k`.
+        #[arg(long, default_value_t = EvalOptions::default().seed)]
+        seed: u64,
+        /// Where to write the per-episode CSV (default: RUN_DIR/eval-seed<S>-<K>.csv).
+        #[arg(long)]
+        csv: Option<PathBuf>,
+    },
+    /// Reproduce a paper (or `all`): every cell × seed, then the report with the paper's
+    /// numbers beside ours.
+    Reproduce {
+        /// The paper's id (see `kestrel reproduce --help` or docs/papers.md), or `all`.
+        paper: String,
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// Merge run directories (one reproduce, or the shards of a sweep) into a report.
+    Report {
+        /// Run directories, or directories holding them.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Where to write report.md, tables.md, summary.csv and the figures (default:
+        /// FIRST_DIR/report).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run one shard of a sweep (a paper's cells × seeds, or a TOML grid over config
+    /// fields), or emit a Slurm job-array script that runs every shard.
+    Sweep {
+        /// A paper id or a TOML grid file.
+        spec: String,
+        /// The shard to run, `I/N` (0-based).
+        #[arg(long)]
+        shard: Option<Shard>,
+        /// With `--emit slurm`: the number of shards (array tasks).
+        #[arg(long)]
+        shards: Option<usize>,
+        /// Print a job script for this scheduler instead of running (`slurm`).
+        #[arg(long)]
+        emit: Option<String>,
+        /// Print the shard's runs instead of running them.
+        #[arg(long)]
+        list: bool,
+        #[command(flatten)]
+        run: RunArgs,
+    },
     /// Measure an environment's steps per second with random actions.
     BenchEnv {
         /// The env's registered name.
@@ -85,6 +146,109 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+}
+
+/// Options shared by `reproduce` and `sweep`.
+#[derive(Debug, Clone, Args)]
+struct RunArgs {
+    /// The quick budget (the default): minutes per paper, still showing learning.
+    #[arg(long, conflicts_with = "full")]
+    quick: bool,
+    /// The paper's protocol (or the reduced budget its report states).
+    #[arg(long)]
+    full: bool,
+    /// Training seeds per cell (default: the paper's for the mode).
+    #[arg(long)]
+    seeds: Option<usize>,
+    /// Runs at a time, each on one thread (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Output directory (default: runs/<date>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Only the cells whose id contains this (repeatable).
+    #[arg(long = "cell")]
+    cells: Vec<String>,
+    /// Override the env steps of every trained run (smoke runs).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Override the number of final evaluation instances.
+    #[arg(long)]
+    instances: Option<usize>,
+    /// Override the checkpoint interval (env steps).
+    #[arg(long)]
+    checkpoint_every: Option<u64>,
+    /// Override the evaluation interval during training (env steps).
+    #[arg(long)]
+    eval_every: Option<u64>,
+}
+
+impl RunArgs {
+    fn mode(&self) -> Mode {
+        if self.full { Mode::Full } else { Mode::Quick }
+    }
+
+    fn selection(&self) -> Selection {
+        Selection {
+            seeds: self.seeds,
+            cells: self.cells.clone(),
+            overrides: BudgetOverrides {
+                steps: self.steps,
+                instances: self.instances,
+                checkpoint_every: self.checkpoint_every,
+                eval_every: self.eval_every,
+            },
+        }
+    }
+
+    fn jobs(&self) -> usize {
+        self.jobs.unwrap_or_else(|| {
+            std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
+        })
+    }
+
+    fn out(&self) -> PathBuf {
+        self.out.clone().unwrap_or_else(default_out)
+    }
+
+    /// The arguments that select runs, for the shards of an emitted job script.
+    fn passthrough(&self) -> Vec<String> {
+        let mut a = vec![if self.full { "--full" } else { "--quick" }.to_string()];
+        let mut opt = |name: &str, v: Option<String>| {
+            if let Some(v) = v {
+                a.push(name.to_string());
+                a.push(v);
+            }
+        };
+        opt("--seeds", self.seeds.map(|v| v.to_string()));
+        opt("--steps", self.steps.map(|v| v.to_string()));
+        opt("--instances", self.instances.map(|v| v.to_string()));
+        opt("--checkpoint-every", self.checkpoint_every.map(|v| v.to_string()));
+        opt("--eval-every", self.eval_every.map(|v| v.to_string()));
+        for c in &self.cells {
+            a.push("--cell".into());
+            a.push(c.clone());
+        }
+        a
+    }
+}
+
+/// `runs/<UTC date>`.
+fn default_out() -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = (secs / 86_400) as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    PathBuf::from("runs").join(format!("{y:04}-{m:02}-{d:02}"))
 }
 
 fn main() -> ExitCode {
@@ -125,10 +289,26 @@ fn main() -> ExitCode {
             train(&req)
         }
         Some(Command::Resume { run_dir, steps }) => resume(&run_dir, steps),
+        Some(Command::Eval {
+            run_dir,
+            episodes,
+            seed,
+            csv,
+        }) => eval(&run_dir, episodes, seed, csv),
+        Some(Command::Reproduce { paper, run }) => reproduce(&paper, &run),
+        Some(Command::Report { dirs, out }) => report(&dirs, out),
+        Some(Command::Sweep {
+            spec,
+            shard,
+            shards,
+            emit,
+            list,
+            run,
+        }) => sweep(&spec, shard, shards, emit.as_deref(), list, &run),
         Some(Command::BenchEnv { name, steps, seed }) => {
             bench(&name, steps, seed, Duration::from_secs(3600))
         }
-        None => overview(),
+        None => main_job(),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -228,18 +408,163 @@ fn bench(name: &str, steps: u64, seed: u64, budget: Duration) -> CliResult {
     Ok(())
 }
 
-/// The bare `cargo run --release`: the env list and each env's throughput. Later
-/// releases run the paper reproductions here.
-fn overview() -> CliResult {
+/// The bare `cargo run --release`: every reproduced paper on its quick budget.
+fn main_job() -> CliResult {
     println!(
-        "kestrel {}: registered environments\n",
-        env!("CARGO_PKG_VERSION")
+        "kestrel {}: the main job, `kestrel reproduce all --quick` ({} at a time)\n\
+         (`kestrel --help` lists the subcommands: list, train, eval, reproduce, report, sweep, ...)\n",
+        env!("CARGO_PKG_VERSION"),
+        std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
     );
-    list()?;
-    println!("\nthroughput (random actions, single thread, up to 1 s each):");
-    for entry in registry::envs() {
-        bench(entry.name, 5_000_000, 0, Duration::from_secs(1))?;
+    let run = RunArgs {
+        quick: true,
+        full: false,
+        seeds: None,
+        jobs: None,
+        out: None,
+        cells: Vec::new(),
+        steps: None,
+        instances: None,
+        checkpoint_every: None,
+        eval_every: None,
+    };
+    reproduce("all", &run)
+}
+
+fn eval(dir: &std::path::Path, episodes: usize, seed: u64, csv: Option<PathBuf>) -> CliResult {
+    let summary = evaluate_run(dir, &EvalOptions { episodes, seed })?;
+    print!("{}", summary.table());
+    let path = csv.unwrap_or_else(|| dir.join(format!("eval-seed{seed}-{episodes}.csv")));
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
     }
-    println!("\nrun `kestrel check-env NAME` to check an env, `kestrel --help` for more.");
+    kestrel::core::harness::atomic_write(&path, summary.csv().as_bytes())?;
+    println!("\nper-episode CSV: {}", path.display());
+    Ok(())
+}
+
+fn run_and_report(ids: &[&str], jobs: &[Job], run: &RunArgs, out: &std::path::Path) -> CliResult {
+    let j = run.jobs();
+    println!(
+        "{} run(s) of {}, {j} at a time, into {}",
+        jobs.len(),
+        ids.join(", "),
+        out.display()
+    );
+    let progress = Progress::new(jobs.len());
+    let batch = run_jobs(jobs, j, &progress);
+    if let Ok(b) = &batch {
+        println!("all runs finished in {:.1} s", b.seconds);
+    }
+    let mut reports = Vec::new();
+    for id in ids {
+        let dir = out.join(id);
+        let rep_dir = dir.join("report");
+        match kestrel::report::report(std::slice::from_ref(&dir), &rep_dir) {
+            Ok(r) => {
+                print!("\n{}", std::fs::read_to_string(&r.tables).unwrap_or_default());
+                println!(
+                    "{id}: {} of {} of the paper's numbers met; report: {}",
+                    r.claims_met.0,
+                    r.claims_met.1,
+                    r.report.display()
+                );
+                reports.push(r.report);
+            }
+            Err(e) => eprintln!("{id}: no report: {e}"),
+        }
+    }
+    batch?;
+    if reports.len() > 1 {
+        println!("\nreports:");
+        for r in &reports {
+            println!("  {}", r.display());
+        }
+    }
+    Ok(())
+}
+
+fn reproduce(which: &str, run: &RunArgs) -> CliResult {
+    let ids: Vec<&str> = if which == "all" {
+        paper_ids()
+    } else {
+        vec![paper(which)?.id]
+    };
+    let out = run.out();
+    let mut jobs = Vec::new();
+    for id in &ids {
+        jobs.extend(paper_jobs(&paper(id)?, run.mode(), &run.selection(), &out)?);
+    }
+    run_and_report(&ids, &jobs, run, &out)
+}
+
+fn report(dirs: &[PathBuf], out: Option<PathBuf>) -> CliResult {
+    let out = out.unwrap_or_else(|| dirs[0].join("report"));
+    let r = kestrel::report::report(dirs, &out)?;
+    print!("{}", std::fs::read_to_string(&r.tables)?);
+    println!(
+        "{}: {} finished runs, {} unfinished; report: {}",
+        r.study,
+        r.finished,
+        r.unfinished.len(),
+        r.report.display()
+    );
+    Ok(())
+}
+
+fn sweep(
+    spec_arg: &str,
+    shard: Option<Shard>,
+    shards: Option<usize>,
+    emit: Option<&str>,
+    list: bool,
+    run: &RunArgs,
+) -> CliResult {
+    let spec = Spec::parse(spec_arg)?;
+    let out = run.out();
+    let all = spec.jobs(run.mode(), &run.selection(), &out)?;
+    if let Some(kind) = emit {
+        if kind != "slurm" {
+            return Err(format!("unknown --emit `{kind}`; known: slurm").into());
+        }
+        let n = shards.ok_or("--emit slurm needs --shards N")?;
+        if n == 0 {
+            return Err("--shards must be at least 1".into());
+        }
+        let exe = std::env::current_exe()?;
+        let spec_abs = match &spec {
+            Spec::Grid(_) => std::path::absolute(spec_arg)?.display().to_string(),
+            Spec::Paper(id) => id.clone(),
+        };
+        let out_abs = std::path::absolute(&out)?;
+        print!("{}", slurm_script(&exe, &spec_abs, &run.passthrough(), n, &out_abs));
+        return Ok(());
+    }
+    let shard = shard.unwrap_or(Shard { index: 0, count: 1 });
+    let jobs = shard.select(&all);
+    if list {
+        for j in &jobs {
+            println!("{}\t{}", j.spec.label(), j.dir.display());
+        }
+        return Ok(());
+    }
+    println!(
+        "shard {}/{}: {} of {} runs",
+        shard.index,
+        shard.count,
+        jobs.len(),
+        all.len()
+    );
+    let progress = Progress::new(jobs.len());
+    let b = run_jobs(&jobs, run.jobs(), &progress)?;
+    std::fs::create_dir_all(&out)?;
+    kestrel::core::harness::atomic_write(&shard.done_file(&out), b.statuses.len().to_string().as_bytes())?;
+    println!(
+        "shard {}/{} finished in {:.1} s; merge with `kestrel report {}`",
+        shard.index,
+        shard.count,
+        b.seconds,
+        out.display()
+    );
     Ok(())
 }

@@ -199,7 +199,7 @@ pub fn envs() -> Vec<EnvEntry> {
         },
         EnvEntry {
             name: "quad-target",
-            description: "quadrotor target reaching, PAPERS.md §2: 36-D obs, 4 rotor speeds, 15 s",
+            description: "quadrotor target reaching, docs/papers.md §2: 36-D obs, 4 rotor speeds, 15 s",
             make: |_| Ok(continuous(kestrel_quad::QuadTargetEnv::paper())),
         },
         EnvEntry {

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use kestrel_core::vector::{Execution, VecEnv};
-use kestrel_core::{DynContinuousEnv, DynDiscreteEnv, TrainOptions, TrainReport};
+use kestrel_core::{Callback, DynContinuousEnv, DynDiscreteEnv, TrainOptions, TrainReport};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -25,6 +25,81 @@ pub const ALGOS: [(&str, &str); 10] = [
     ("ppo", "discrete or continuous"),
     ("trpo", "discrete or continuous"),
 ];
+
+use kestrel_ac::{ddpg, etgl, itd3, sac, sd3, td3};
+use kestrel_pg::{PpoConfig, TrpoConfig};
+use kestrel_value::DqnConfig;
+
+/// A named preset: a constructor in the learner crate.
+type Presets<C, const N: usize> = [(&'static str, fn() -> C); N];
+
+const DQN_PRESETS: Presets<DqnConfig, 6> = [
+    ("default", DqnConfig::default),
+    ("corridor", DqnConfig::corridor),
+    ("kinodynamic", DqnConfig::kinodynamic),
+    ("kinodynamic-small", DqnConfig::kinodynamic_small),
+    ("tracking", DqnConfig::tracking),
+    ("cartpole", DqnConfig::cartpole),
+];
+const DDPG_PRESETS: Presets<ddpg::DdpgConfig, 4> = [
+    ("default", ddpg::DdpgConfig::default),
+    ("fast", ddpg::DdpgConfig::fast),
+    ("etgl-paper", ddpg::DdpgConfig::etgl_paper),
+    ("tracking-paper", ddpg::DdpgConfig::tracking_paper),
+];
+const TD3_PRESETS: Presets<td3::Td3Config, 3> = [
+    ("default", td3::Td3Config::default),
+    ("fast", td3::Td3Config::fast),
+    ("etgl-paper", td3::Td3Config::etgl_paper),
+];
+const ITD3_PRESETS: Presets<itd3::Itd3Config, 1> = [("default", itd3::Itd3Config::default)];
+const SD3_PRESETS: Presets<sd3::Sd3Config, 3> = [
+    ("default", sd3::Sd3Config::default),
+    ("fast", sd3::Sd3Config::fast),
+    ("etgl-paper", sd3::Sd3Config::etgl_paper),
+];
+const ETGL_PRESETS: Presets<etgl::EtglConfig, 4> = [
+    ("default", etgl::EtglConfig::default),
+    ("fast", etgl::EtglConfig::fast),
+    ("one-step", etgl::EtglConfig::one_step),
+    ("without-dual-buffer", etgl::EtglConfig::without_dual_buffer),
+];
+const SAC_PRESETS: Presets<sac::SacConfig, 4> = [
+    ("default", sac::SacConfig::default),
+    ("fast", sac::SacConfig::fast),
+    ("etgl-paper", sac::SacConfig::etgl_paper),
+    ("tracking-paper", sac::SacConfig::tracking_paper),
+];
+const PPO_PRESETS: Presets<PpoConfig, 4> = [
+    ("default", PpoConfig::default),
+    ("corridor", PpoConfig::corridor),
+    ("cartpole", PpoConfig::cartpole),
+    ("pendulum", PpoConfig::pendulum),
+];
+const TRPO_PRESETS: Presets<TrpoConfig, 3> = [
+    ("default", TrpoConfig::default),
+    ("corridor", TrpoConfig::corridor),
+    ("cartpole", TrpoConfig::cartpole),
+];
+
+/// The preset names of an algorithm (empty for an unknown one).
+pub fn preset_names(algo: &str) -> Vec<&'static str> {
+    fn names<C, const N: usize>(p: &Presets<C, N>) -> Vec<&'static str> {
+        p.iter().map(|(n, _)| *n).collect()
+    }
+    match algo {
+        "dqn" | "ddqn" => names(&DQN_PRESETS),
+        "ddpg" => names(&DDPG_PRESETS),
+        "td3" => names(&TD3_PRESETS),
+        "itd3" => names(&ITD3_PRESETS),
+        "sd3" => names(&SD3_PRESETS),
+        "etgl" => names(&ETGL_PRESETS),
+        "sac" => names(&SAC_PRESETS),
+        "ppo" => names(&PPO_PRESETS),
+        "trpo" => names(&TRPO_PRESETS),
+        _ => Vec::new(),
+    }
+}
 
 /// What to train.
 #[derive(Debug, Clone, PartialEq)]
@@ -62,22 +137,11 @@ fn unknown_preset(algo: &str, preset: &str, known: &[&str]) -> BoxError {
     .into()
 }
 
-/// The preset `auto` picks for an algorithm on an env: the one tuned for that env (or its
-/// paper) where there is one, else `default` (the paper or author values).
+/// The preset `auto` picks for an algorithm on an env: a lookup in the paper registry
+/// ([`crate::reproduce::auto_preset`]), `default` (the paper or author values) where no
+/// entry names the pair.
 pub fn auto_preset(algo: &str, env: &str) -> &'static str {
-    let value = matches!(algo, "dqn" | "ddqn");
-    let pg = matches!(algo, "ppo" | "trpo");
-    match env {
-        "cartpole" if value || pg => "cartpole",
-        "pendulum" if algo == "ppo" => "pendulum",
-        "pendulum" | "mountain-car-continuous" if !value && !pg && algo != "itd3" => "fast",
-        "tracking" if value => "tracking",
-        "tracking" if algo == "ddpg" || algo == "sac" => "tracking-paper",
-        e if e.starts_with("corridor") && (value || pg) => "corridor",
-        e if (e.starts_with("di-") || e.starts_with("di2d-")) && value => "kinodynamic-small",
-        "quad-target" if matches!(algo, "ddpg" | "td3" | "sd3" | "sac") => "etgl-paper",
-        _ => "default",
-    }
+    crate::reproduce::auto_preset(algo, env)
 }
 
 /// Picks the config: the TOML file if given, else the named preset (`auto`: see
@@ -180,14 +244,27 @@ impl RunSpec {
     }
 }
 
+/// A callback that does nothing.
+struct Silent;
+
+impl Callback for Silent {}
+
 /// Runs one training request. With a run directory, writes `run.toml` first.
 pub fn run(req: &TrainRequest) -> Result<TrainOutcome, BoxError> {
+    run_with_callback(req, &mut Silent)
+}
+
+/// [`run`] with a callback, called by the training loop (progress bars, early stopping).
+pub fn run_with_callback(
+    req: &TrainRequest,
+    callback: &mut dyn Callback,
+) -> Result<TrainOutcome, BoxError> {
     if let (Some(dir), false) = (&req.opts.run_dir, req.print_config)
         && ALGOS.iter().any(|a| a.0 == req.algo)
     {
         RunSpec::of(req).write(dir)?;
     }
-    dispatch(req, false)
+    dispatch(req, false, callback)
 }
 
 /// Resumes the run in `dir` from its last checkpoint (written at the end of the run or
@@ -195,6 +272,16 @@ pub fn run(req: &TrainRequest) -> Result<TrainOutcome, BoxError> {
 /// Up to the checkpoint the result is the uninterrupted run's, bit for bit; a larger budget
 /// continues it (ε schedules that refer to the budget change from there).
 pub fn resume(dir: &Path, steps: Option<u64>) -> Result<TrainOutcome, BoxError> {
+    resume_with_callback(dir, steps, true, &mut Silent)
+}
+
+/// [`resume`] with a callback; `verbose` prints a line per evaluation.
+pub fn resume_with_callback(
+    dir: &Path,
+    steps: Option<u64>,
+    verbose: bool,
+    callback: &mut dyn Callback,
+) -> Result<TrainOutcome, BoxError> {
     let spec = RunSpec::read(dir)?;
     let req = TrainRequest {
         env: spec.env,
@@ -208,18 +295,22 @@ pub fn resume(dir: &Path, steps: Option<u64>) -> Result<TrainOutcome, BoxError> 
             eval_episodes: spec.eval_episodes,
             run_dir: Some(dir.to_path_buf()),
             checkpoint_every: spec.checkpoint_every,
-            verbose: true,
+            verbose,
         },
         print_config: false,
     };
-    dispatch(&req, true)
+    dispatch(&req, true, callback)
 }
 
-fn dispatch(req: &TrainRequest, resume: bool) -> Result<TrainOutcome, BoxError> {
+fn dispatch(
+    req: &TrainRequest,
+    resume: bool,
+    cb: &mut dyn Callback,
+) -> Result<TrainOutcome, BoxError> {
     match req.algo.as_str() {
-        "dqn" | "ddqn" => train_value(req, resume),
-        "ddpg" | "td3" | "itd3" | "sd3" | "etgl" | "sac" => train_ac(req, resume),
-        "ppo" | "trpo" => train_pg(req, resume),
+        "dqn" | "ddqn" => train_value(req, resume, cb),
+        "ddpg" | "td3" | "itd3" | "sd3" | "etgl" | "sac" => train_ac(req, resume, cb),
+        "ppo" | "trpo" => train_pg(req, resume, cb),
         other => {
             let known: Vec<&str> = ALGOS.iter().map(|a| a.0).collect();
             Err(format!("unknown algorithm `{other}`; known: {}", known.join(", ")).into())
@@ -227,36 +318,34 @@ fn dispatch(req: &TrainRequest, resume: bool) -> Result<TrainOutcome, BoxError> 
     }
 }
 
-fn train_value(req: &TrainRequest, resume: bool) -> Result<TrainOutcome, BoxError> {
-    use kestrel_value::{DqnConfig, ddqn, dqn};
-    let config: DqnConfig = pick(
-        req,
-        &[
-            ("default", DqnConfig::default),
-            ("corridor", DqnConfig::corridor),
-            ("kinodynamic", DqnConfig::kinodynamic),
-            ("kinodynamic-small", DqnConfig::kinodynamic_small),
-            ("tracking", DqnConfig::tracking),
-            ("cartpole", DqnConfig::cartpole),
-        ],
-    )?;
+fn train_value(
+    req: &TrainRequest,
+    resume: bool,
+    cb: &mut dyn Callback,
+) -> Result<TrainOutcome, BoxError> {
+    use kestrel_value::{ddqn, dqn};
+    let config: DqnConfig = pick(req, &DQN_PRESETS)?;
     if req.print_config {
         return to_toml(&config);
     }
     let (env, eval_env) = discrete_pair(&req.env)?;
     // The checkpoint holds the whole DQN config (the target rule included).
     let (_, report) = if resume {
-        dqn::resume(env, eval_env, &req.opts)?
+        dqn::resume_with_callbacks(env, eval_env, &req.opts, &mut [cb])?
     } else if req.algo == "ddqn" {
-        ddqn::train(&config, env, eval_env, &req.opts)?
+        let config = ddqn::config(&config);
+        dqn::train_with_callbacks(&config, env, eval_env, &req.opts, &mut [cb])?
     } else {
-        dqn::train(&config, env, eval_env, &req.opts)?
+        dqn::train_with_callbacks(&config, env, eval_env, &req.opts, &mut [cb])?
     };
     Ok(TrainOutcome::Trained(report))
 }
 
-fn train_ac(req: &TrainRequest, resume: bool) -> Result<TrainOutcome, BoxError> {
-    use kestrel_ac::{ddpg, etgl, itd3, sac, sd3, td3};
+fn train_ac(
+    req: &TrainRequest,
+    resume: bool,
+    cb: &mut dyn Callback,
+) -> Result<TrainOutcome, BoxError> {
     macro_rules! go {
         ($module:ident, $config:ty, $presets:expr) => {{
             let config: $config = pick(req, $presets)?;
@@ -265,67 +354,20 @@ fn train_ac(req: &TrainRequest, resume: bool) -> Result<TrainOutcome, BoxError> 
             }
             let (env, eval_env) = continuous_pair(&req.env)?;
             let (_, report) = if resume {
-                $module::resume(&config, env, eval_env, &req.opts)?
+                $module::resume_with_callbacks(&config, env, eval_env, &req.opts, &mut [&mut *cb])?
             } else {
-                $module::train(&config, env, eval_env, &req.opts)?
+                $module::train_with_callbacks(&config, env, eval_env, &req.opts, &mut [&mut *cb])?
             };
             Ok(TrainOutcome::Trained(report))
         }};
     }
     match req.algo.as_str() {
-        "ddpg" => go!(
-            ddpg,
-            ddpg::DdpgConfig,
-            &[
-                ("default", ddpg::DdpgConfig::default),
-                ("fast", ddpg::DdpgConfig::fast),
-                ("etgl-paper", ddpg::DdpgConfig::etgl_paper),
-                ("tracking-paper", ddpg::DdpgConfig::tracking_paper),
-            ]
-        ),
-        "td3" => go!(
-            td3,
-            td3::Td3Config,
-            &[
-                ("default", td3::Td3Config::default),
-                ("fast", td3::Td3Config::fast),
-                ("etgl-paper", td3::Td3Config::etgl_paper),
-            ]
-        ),
-        "itd3" => go!(
-            itd3,
-            itd3::Itd3Config,
-            &[("default", itd3::Itd3Config::default)]
-        ),
-        "sd3" => go!(
-            sd3,
-            sd3::Sd3Config,
-            &[
-                ("default", sd3::Sd3Config::default),
-                ("fast", sd3::Sd3Config::fast),
-                ("etgl-paper", sd3::Sd3Config::etgl_paper),
-            ]
-        ),
-        "etgl" => go!(
-            etgl,
-            etgl::EtglConfig,
-            &[
-                ("default", etgl::EtglConfig::default),
-                ("fast", etgl::EtglConfig::fast),
-                ("one-step", etgl::EtglConfig::one_step),
-                ("without-dual-buffer", etgl::EtglConfig::without_dual_buffer),
-            ]
-        ),
-        _ => go!(
-            sac,
-            sac::SacConfig,
-            &[
-                ("default", sac::SacConfig::default),
-                ("fast", sac::SacConfig::fast),
-                ("etgl-paper", sac::SacConfig::etgl_paper),
-                ("tracking-paper", sac::SacConfig::tracking_paper),
-            ]
-        ),
+        "ddpg" => go!(ddpg, ddpg::DdpgConfig, &DDPG_PRESETS),
+        "td3" => go!(td3, td3::Td3Config, &TD3_PRESETS),
+        "itd3" => go!(itd3, itd3::Itd3Config, &ITD3_PRESETS),
+        "sd3" => go!(sd3, sd3::Sd3Config, &SD3_PRESETS),
+        "etgl" => go!(etgl, etgl::EtglConfig, &ETGL_PRESETS),
+        _ => go!(sac, sac::SacConfig, &SAC_PRESETS),
     }
 }
 
@@ -336,13 +378,13 @@ fn run_pg<E, C>(
     make: impl Fn() -> Result<E, BoxError>,
     opts: &TrainOptions,
     resume: bool,
+    cb: &mut dyn Callback,
 ) -> Result<TrainReport, BoxError>
 where
     E: kestrel_core::Env<Obs = Vec<f32>> + Send,
     E::Action: kestrel_pg::PgAction,
     C: kestrel_pg::Algorithm,
 {
-    let mut cb = kestrel_pg::NoCallback;
     let mut t = if resume {
         let bytes = kestrel_pg::trainer::read_checkpoint(opts)?;
         let (_, n) = kestrel_pg::trainer::checkpoint_config::<C>(&bytes)?;
@@ -351,8 +393,8 @@ where
         let venv = vec_env(config.n_envs().max(1), &make)?;
         kestrel_pg::PgTrainer::<E, C>::new(config, venv, make()?, opts)?
     };
-    t.run(&mut cb)?;
-    Ok(t.finish(&mut cb)?.1)
+    t.run(cb)?;
+    Ok(t.finish(cb)?.1)
 }
 
 /// `n` copies of a registered env, stepped sequentially (runs are parallel across seeds).
@@ -364,8 +406,11 @@ fn vec_env<E: kestrel_core::Env>(
     Ok(VecEnv::new(envs, Execution::Sequential)?)
 }
 
-fn train_pg(req: &TrainRequest, resume: bool) -> Result<TrainOutcome, BoxError> {
-    use kestrel_pg::{PpoConfig, TrpoConfig};
+fn train_pg(
+    req: &TrainRequest,
+    resume: bool,
+    cb: &mut dyn Callback,
+) -> Result<TrainOutcome, BoxError> {
     let discrete = matches!(make_env(&req.env)?, AnyEnv::Discrete(_));
     macro_rules! go {
         ($config:expr) => {{
@@ -379,6 +424,7 @@ fn train_pg(req: &TrainRequest, resume: bool) -> Result<TrainOutcome, BoxError> 
                     || discrete_pair(&req.env).map(|p| p.0),
                     &req.opts,
                     resume,
+                    &mut *cb,
                 )?
             } else {
                 run_pg(
@@ -386,30 +432,16 @@ fn train_pg(req: &TrainRequest, resume: bool) -> Result<TrainOutcome, BoxError> 
                     || continuous_pair(&req.env).map(|p| p.0),
                     &req.opts,
                     resume,
+                    &mut *cb,
                 )?
             };
             Ok(TrainOutcome::Trained(report))
         }};
     }
     if req.algo == "ppo" {
-        go!(pick::<PpoConfig>(
-            req,
-            &[
-                ("default", PpoConfig::default),
-                ("corridor", PpoConfig::corridor),
-                ("cartpole", PpoConfig::cartpole),
-                ("pendulum", PpoConfig::pendulum),
-            ],
-        )?)
+        go!(pick::<PpoConfig>(req, &PPO_PRESETS)?)
     } else {
-        go!(pick::<TrpoConfig>(
-            req,
-            &[
-                ("default", TrpoConfig::default),
-                ("corridor", TrpoConfig::corridor),
-                ("cartpole", TrpoConfig::cartpole)
-            ],
-        )?)
+        go!(pick::<TrpoConfig>(req, &TRPO_PRESETS)?)
     }
 }
 

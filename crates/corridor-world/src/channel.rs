@@ -1,4 +1,4 @@
-//! `channel`: the I-TD3 narrow multi-obstacle channel (PAPERS.md §1), as [`Channel`].
+//! `channel`: the I-TD3 narrow multi-obstacle channel (docs/papers.md §1), as [`Channel`].
 //!
 //! ## World (ours, from the paper's description)
 //!
@@ -26,7 +26,7 @@
 //! horizontal rays over the full circle starting at the heading (range 10 m, normalized), and
 //! the yaw as `(sin ψ, cos ψ)`.
 //!
-//! ## Reward (§2.3, overlapping cases ordered as PAPERS.md says)
+//! ## Reward (§2.3, overlapping cases ordered as docs/papers.md says)
 //!
 //! Goal (`y ≥ 40`) +10, terminal, success; else collision −2, terminal; else if `v_y < 0` then
 //! `0.5·v_y`; else if `v_y ≤ 0.2` m/s then −0.05; else `0.1·v_y`. After 600 steps the episode
@@ -52,7 +52,7 @@ pub enum ChannelPart {
     Cylinder(usize),
 }
 
-/// Settings of `channel`. `Default` follows PAPERS.md §1 (paper values, ours where marked).
+/// Settings of `channel`. `Default` follows docs/papers.md §1 (paper values, ours where marked).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
 pub struct ChannelConfig {
@@ -493,7 +493,7 @@ impl Channel {
             .collect()
     }
 
-    /// The reward of PAPERS.md §1 for a non-terminal step with forward velocity `v_y`.
+    /// The reward of docs/papers.md §1 for a non-terminal step with forward velocity `v_y`.
     pub fn shaping_reward(&self, v_y: f64) -> f64 {
         if v_y < 0.0 {
             0.5 * v_y

@@ -1,4 +1,4 @@
-//! `corridor-static`: the thesis corridor (PAPERS.md §3) with a depth camera and
+//! `corridor-static`: the thesis corridor (docs/papers.md §3) with a depth camera and
 //! velocity-command drone, as [`CorridorStatic`] (6 discrete actions) and
 //! [`CorridorStaticContinuous`] (`v ∈ [-1, 1]³` m/s).
 //!
@@ -19,7 +19,7 @@
 //! earliest-contact test), so the drone cannot tunnel through a column at any speed. On contact
 //! the drone stops at the contact point and the episode terminates.
 //!
-//! Discrete actions (PAPERS.md §3 order): `0` forward (+x), `1` left (+y), `2` right (−y),
+//! Discrete actions (docs/papers.md §3 order): `0` forward (+x), `1` left (+y), `2` right (−y),
 //! `3` up (+z), `4` down (−z), each at 1 m/s with the other axes at 0, and `5` hover (0 m/s).
 //!
 //! ## Observation (Table 4.2)
@@ -39,7 +39,7 @@
 //! ## Reward (Table 4.3, eq. 4.2)
 //!
 //! A step that ends the episode gets exactly the table's value: collision −100, goal (level 4
-//! passed) +100, time limit −100 (all three terminal, as PAPERS.md states). Any other step gets
+//! passed) +100, time limit −100 (all three terminal, as docs/papers.md states). Any other step gets
 //! `(d_prev − d_cur) − d_pos` (Euclidean distances to the goal point before and after the step,
 //! and the distance flown), plus +20 for each level passed for the first time in that step, plus
 //! the hover penalty: −0.5 for the hover action (discrete), or −1.5 when every component of the

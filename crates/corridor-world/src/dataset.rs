@@ -1,4 +1,4 @@
-//! The collision-classifier dataset of PAPERS.md §3 (thesis §4.2): fly episodes, keep every
+//! The collision-classifier dataset of docs/papers.md §3 (thesis §4.2): fly episodes, keep every
 //! depth frame, and label the last `k` frames before a collision `1` (the rest `0`; thesis
 //! `k = 3`).
 //!
@@ -189,7 +189,7 @@ impl CollisionDataset {
     /// A TOML manifest describing the dataset.
     pub fn manifest(&self, file: &str, k: usize, report: &GenerationReport, seed: u64) -> String {
         format!(
-            "# kestrel-corridor collision dataset (PAPERS.md §3)\nformat = \"KCDS\"\nversion = {VERSION}\nfile = \"{file}\"\nwidth = {}\nheight = {}\nchannels = {}\nsamples = {}\npositives = {}\nk = {k}\nepisodes = {}\ncollisions = {}\nseed = {seed}\nencoding = \"u8 depth level, 0 = 0 m, 255 = camera range\"\n",
+            "# kestrel-corridor collision dataset (docs/papers.md §3)\nformat = \"KCDS\"\nversion = {VERSION}\nfile = \"{file}\"\nwidth = {}\nheight = {}\nchannels = {}\nsamples = {}\npositives = {}\nk = {k}\nepisodes = {}\ncollisions = {}\nseed = {seed}\nencoding = \"u8 depth level, 0 = 0 m, 255 = camera range\"\n",
             self.width,
             self.height,
             self.channels,

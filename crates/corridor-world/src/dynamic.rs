@@ -1,4 +1,4 @@
-//! `corridor-dynamic`: the thesis corridor with moving obstacles (PAPERS.md §3), as
+//! `corridor-dynamic`: the thesis corridor with moving obstacles (docs/papers.md §3), as
 //! [`CorridorDynamic`] (6 discrete actions, as in the thesis's dynamic experiments).
 //!
 //! ## World

@@ -4,11 +4,11 @@
 //!
 //! | env | type | what |
 //! |---|---|---|
-//! | `corridor-static` | [`CorridorStatic`] (`Action = usize`) | the thesis corridor (PAPERS.md §3), 6 discrete velocity actions |
+//! | `corridor-static` | [`CorridorStatic`] (`Action = usize`) | the thesis corridor (docs/papers.md §3), 6 discrete velocity actions |
 //! | `corridor-static-continuous` | [`CorridorStaticContinuous`] (`Action = Vec<f32>`) | the same, `v ∈ [-1, 1]³` m/s |
 //! | `corridor-dynamic` | [`CorridorDynamic`] (`Action = usize`) | moving cubes and squashed cylinders, 3 stacked frames; `corridor-dynamic-shuffled` shuffles the level order |
-//! | `tracking` | [`Tracking`] (`Action = usize`) | PAPERS.md §5: a 60 × 60 m arena, a moving ground target and the simulated detector |
-//! | `channel` | [`Channel`] (`Action = Vec<f32>`) | the I-TD3 obstacle channel (PAPERS.md §1), seed quadcopter under the PID attitude interface |
+//! | `tracking` | [`Tracking`] (`Action = usize`) | docs/papers.md §5: a 60 × 60 m arena, a moving ground target and the simulated detector |
+//! | `channel` | [`Channel`] (`Action = Vec<f32>`) | the I-TD3 obstacle channel (docs/papers.md §1), seed quadcopter under the PID attitude interface |
 //!
 //! Observations are flat `Vec<f32>` laid out as the env's `Space::Tuple` declares: the depth
 //! frame first, then the vector part (see [`corridor`]). The drone is a sphere; each agent step

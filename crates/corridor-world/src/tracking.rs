@@ -1,4 +1,4 @@
-//! `tracking`: DQN navigation and active tracking (PAPERS.md §5), as [`Tracking`], with the
+//! `tracking`: DQN navigation and active tracking (docs/papers.md §5), as [`Tracking`], with the
 //! simulated detector that replaces YOLO ([`Detector`]).
 //!
 //! ## World (ours where the paper gives no number)

@@ -1,4 +1,4 @@
-//! channel (PAPERS.md §1): env contract, layout properties, reward cases.
+//! channel (docs/papers.md §1): env contract, layout properties, reward cases.
 
 use kestrel_core::{Env, EnvError, check_env};
 use kestrel_corridor::{Channel, ChannelConfig, ChannelRow};

@@ -1,4 +1,4 @@
-//! tracking (PAPERS.md §5): env contract, detector geometry and noise statistics.
+//! tracking (docs/papers.md §5): env contract, detector geometry and noise statistics.
 
 use kestrel_core::{Env, check_env};
 use kestrel_corridor::tracking::iou;

@@ -29,14 +29,14 @@ use crate::scene::{Ray, Scene};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
 #[non_exhaustive]
 pub enum DepthKind {
-    /// Distance along the ray (AirSim `DepthPerspective`). The thesis camera (PAPERS.md §3).
+    /// Distance along the ray (AirSim `DepthPerspective`). The thesis camera (docs/papers.md §3).
     #[default]
     Perspective,
     /// Distance along the optical axis (AirSim `DepthPlanar`).
     Planar,
 }
 
-/// Camera settings. `Default` is the thesis camera (PAPERS.md §3): 150 x 150, 90 degree
+/// Camera settings. `Default` is the thesis camera (docs/papers.md §3): 150 x 150, 90 degree
 /// horizontal FOV, `DepthPerspective`, 20 m range, normalized to `[0, 1]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]

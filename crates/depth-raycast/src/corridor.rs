@@ -1,4 +1,4 @@
-//! The thesis corridor (PAPERS.md §3) as a [`Scene`], built from parameters so that arena crates
+//! The thesis corridor (docs/papers.md §3) as a [`Scene`], built from parameters so that arena crates
 //! and benchmarks share one layout.
 //!
 //! World frame: `x` along the corridor (`0..length`), `y` across (`-width/2..width/2`), `z` up

@@ -12,7 +12,7 @@ use crate::scene::{Ray, Scene};
 /// `yaw + 2*pi*k/count` (ray 0 straight ahead). With a smaller span they run from `yaw - span/2`
 /// to `yaw + span/2` inclusive (a single ray points straight ahead).
 ///
-/// `Default` is the I-TD3 state's fan (PAPERS.md §1): 16 rays over the full circle (ours: the
+/// `Default` is the I-TD3 state's fan (docs/papers.md §1): 16 rays over the full circle (ours: the
 /// paper does not give the span), range 10 m (paper), normalized (paper).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RayFan {

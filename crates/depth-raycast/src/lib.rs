@@ -1,7 +1,7 @@
 //! # kestrel-raycast
 //!
 //! A pinhole depth camera and exact analytic ray casting, the sensor half of Kestrel's
-//! replacement for AirSim + Unreal (PAPERS.md §1, §3, §5).
+//! replacement for AirSim + Unreal (docs/papers.md §1, §3, §5).
 //!
 //! - [`Primitive`]s: half-space [`Plane`]s, [`Aabb`] and [`Obb`] boxes, [`Sphere`]s, finite
 //!   [`Cylinder`]s and [`Capsule`]s in any orientation. Every ray hit is a closed form (quadratic

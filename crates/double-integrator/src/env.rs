@@ -120,7 +120,7 @@ pub struct ResetOptions<const D: usize> {
     pub goal: Option<GoalSpec<D>>,
 }
 
-/// A double-integrator planning env (PAPERS.md §4): a state in a workspace with
+/// A double-integrator planning env (docs/papers.md §4): a state in a workspace with
 /// obstacles, a goal ball, the reward of eq. 3, and an observation laid out as
 /// eq. 4 / 5: `[p (D), v (D), goal centre (D, if included), random obstacle centres
 /// (D each)]`, as `f32`.

@@ -3,7 +3,7 @@
 //! A 2-D and 3-D double integrator (a point-mass UAV that integrates acceleration to
 //! velocity to position), a workspace with box and sphere obstacles checked along the
 //! continuous path of every step, and the four scenarios of the DQN kinodynamic
-//! motion-planning paper (PAPERS.md §4, `seeds/kinodynamic-dqn.txt`) as
+//! motion-planning paper (docs/papers.md §4, `seeds/kinodynamic-dqn.txt`) as
 //! [`kestrel_core::Env`]s, with discrete unit-acceleration actions or continuous
 //! accelerations. A benchmark helper runs a policy on random planning instances and
 //! draws the paper's success maps.
@@ -114,7 +114,7 @@ pub use env::{
 pub use error::DiError;
 pub use geometry::{Aabb, Obstacle, Sphere};
 pub use registry::{
-    CONTINUOUS_ENV_NAMES, DISCRETE_ENV_NAMES, ENV_DESCRIPTIONS, EnvName, make_continuous,
+    CONTINUOUS_ENV_NAMES, DISCRETE_ENV_NAMES, ENV_DESCRIPTIONS, EnvName, agent_config, make_continuous,
     make_discrete,
 };
 pub use scenario::{GoalSpec, KinoConfig, Scenario, StartSpec};

@@ -6,12 +6,28 @@
 //! | `di2d-s1` … `di2d-s4` | 2-D | 4 discrete | 1–4 |
 //! | `di-s1-cont` … `di-s4-cont` | 3-D | `[−1, 1]^3` | 1–4 |
 //! | `di2d-s1-cont` … `di2d-s4-cont` | 2-D | `[−1, 1]^2` | 1–4 |
+//!
+//! The registered envs are the agent's view of each scenario, [`agent_config`]: the
+//! scenario's dynamics, rewards and geometry (the paper's), with observations scaled to
+//! about `[−1, 1]` and the goal and obstacle centres relative to the drone. The seed's
+//! implementation notes (§IV) say that the network saw relative positions; the scaling is
+//! ours. `Scenario::config` keeps the raw, absolute observations of eq. 4 and 5.
 
 use kestrel_core::{DynContinuousEnv, DynDiscreteEnv};
 
 use crate::env::{Continuous, Discrete, KinoEnv};
 use crate::error::DiError;
-use crate::scenario::Scenario;
+use crate::scenario::{KinoConfig, Scenario};
+
+/// The config behind a registered env: `scenario`'s config with normalized observations
+/// and relative targets (see the module docs). The kinodynamic reproduction trains and
+/// benchmarks on it.
+pub fn agent_config<const D: usize>(scenario: Scenario) -> Result<KinoConfig<D>, DiError> {
+    let mut c = scenario.config::<D>()?;
+    c.normalize_obs = true;
+    c.relative_targets = true;
+    Ok(c)
+}
 
 /// The discrete-action env names.
 pub const DISCRETE_ENV_NAMES: [&str; 8] = [
@@ -148,12 +164,12 @@ pub fn make_discrete(name: &str) -> Result<DynDiscreteEnv, DiError> {
             dim: 2,
             scenario,
             continuous: false,
-        }) => Ok(Box::new(KinoEnv::<2, Discrete>::scenario(scenario)?)),
+        }) => Ok(Box::new(KinoEnv::<2, Discrete>::new(agent_config(scenario)?)?)),
         Some(EnvName {
             dim: 3,
             scenario,
             continuous: false,
-        }) => Ok(Box::new(KinoEnv::<3, Discrete>::scenario(scenario)?)),
+        }) => Ok(Box::new(KinoEnv::<3, Discrete>::new(agent_config(scenario)?)?)),
         _ => Err(unknown(name, &DISCRETE_ENV_NAMES)),
     }
 }
@@ -165,12 +181,12 @@ pub fn make_continuous(name: &str) -> Result<DynContinuousEnv, DiError> {
             dim: 2,
             scenario,
             continuous: true,
-        }) => Ok(Box::new(KinoEnv::<2, Continuous>::scenario(scenario)?)),
+        }) => Ok(Box::new(KinoEnv::<2, Continuous>::new(agent_config(scenario)?)?)),
         Some(EnvName {
             dim: 3,
             scenario,
             continuous: true,
-        }) => Ok(Box::new(KinoEnv::<3, Continuous>::scenario(scenario)?)),
+        }) => Ok(Box::new(KinoEnv::<3, Continuous>::new(agent_config(scenario)?)?)),
         _ => Err(unknown(name, &CONTINUOUS_ENV_NAMES)),
     }
 }

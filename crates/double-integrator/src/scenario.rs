@@ -1,5 +1,5 @@
 //! Scenario configs: the four scenarios of the kinodynamic-planning paper
-//! (PAPERS.md §4, seed §III.B–E) and the config type behind every env.
+//! (docs/papers.md §4, seed §III.B–E) and the config type behind every env.
 
 use serde::{Deserialize, Serialize};
 
@@ -48,12 +48,12 @@ pub enum GoalSpec<const D: usize> {
 ///
 /// | field | default | source |
 /// |---|---|---|
-/// | `workspace` | `[0, 10]^D` m | PAPERS.md §4 |
-/// | `max_speed` | 2 m/s per axis | PAPERS.md §4 |
+/// | `workspace` | `[0, 10]^D` m | docs/papers.md §4 |
+/// | `max_speed` | 2 m/s per axis | docs/papers.md §4 |
 /// | `accel` | 1 m/s² (unit acceleration actions) | seed §V |
-/// | `dt` | 0.1 s | PAPERS.md §4 |
-/// | `max_steps` | 400 (then truncated) | PAPERS.md §4 |
-/// | `goal_radius` | 0.5 m | PAPERS.md §4 |
+/// | `dt` | 0.1 s | docs/papers.md §4 |
+/// | `max_steps` | 400 (then truncated) | docs/papers.md §4 |
+/// | `goal_radius` | 0.5 m | docs/papers.md §4 |
 /// | `goal_reward`, `violation_reward` | +1000, −1000 | seed eq. 3 |
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -185,7 +185,7 @@ pub const S1_GOAL: f64 = 9.0;
 /// Upper bound on a config's rejection-sampling attempts for one start or goal.
 pub(crate) const SAMPLE_ATTEMPTS: usize = 10_000;
 
-/// The four scenarios of PAPERS.md §4 (seed §III.B–E).
+/// The four scenarios of docs/papers.md §4 (seed §III.B–E).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[non_exhaustive]
 pub enum Scenario {

@@ -1,5 +1,5 @@
 //! [`MultiInputNet`]: image through the Nature CNN, a vector through linear 16 + ReLU,
-//! concatenated, then a head (the thesis architecture, PAPERS.md §3).
+//! concatenated, then a head (the thesis architecture, docs/papers.md §3).
 
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;

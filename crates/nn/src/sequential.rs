@@ -92,7 +92,7 @@ impl Sequential {
     /// The Nature-DQN CNN trunk (Mnih et al. 2015) for `[batch, channels, height, width]` input:
     /// `Conv2d(c, 32, 8, stride 4)`, ReLU, `Conv2d(32, 64, 4, stride 2)`, ReLU,
     /// `Conv2d(64, 64, 3, stride 1)`, ReLU, Flatten, `Linear(64 * h3 * w3, 256)`, ReLU.
-    /// On 150×150 the flatten is 64·15·15 = 14400 (PAPERS.md §3). Push a head to get outputs.
+    /// On 150×150 the flatten is 64·15·15 = 14400 (docs/papers.md §3). Push a head to get outputs.
     pub fn nature_cnn(channels: usize, height: usize, width: usize, seed: u64) -> Result<Self> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let c1 = Conv2d::with_rng(channels, 32, (8, 8), 4, 0, Init::UniformFanIn, &mut rng)?;

@@ -114,7 +114,7 @@ pub enum CommandPolicy {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
 pub struct SimConfig {
-    /// Physics time step (s). Default 0.01 (paper, PAPERS.md §2).
+    /// Physics time step (s). Default 0.01 (paper, docs/papers.md §2).
     pub dt: f64,
     /// Handling of out-of-range rotor commands. Default [`CommandPolicy::Reject`] (ours).
     pub command_policy: CommandPolicy,

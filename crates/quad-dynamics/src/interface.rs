@@ -1,5 +1,5 @@
 //! Higher-level action interfaces flown through the PID inner loop: attitude + climb rate
-//! (PAPERS.md §1) and world velocity. Another crate (corridor-world) holds one of these
+//! (docs/papers.md §1) and world velocity. Another crate (corridor-world) holds one of these
 //! next to its own world and calls [`AttitudeInterface::apply`] once per control period.
 
 use nalgebra::Vector3;
@@ -30,7 +30,7 @@ fn unit(value: f64, index: usize, policy: CommandPolicy) -> Result<f64, QuadErro
     Ok(value)
 }
 
-/// Limits of the attitude interface. `Default` is PAPERS.md §1: max tilt 25°, max yaw rate
+/// Limits of the attitude interface. `Default` is docs/papers.md §1: max tilt 25°, max yaw rate
 /// 90°/s, max climb rate 1.5 m/s (paper).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
@@ -68,7 +68,7 @@ pub struct AttitudeCommand {
 
 impl AttitudeCommand {
     /// The set point for a normalized action `[pitch, roll, yaw rate, climb] ∈ [-1, 1]^4`
-    /// (PAPERS.md §1 order), scaled by `limits`.
+    /// (docs/papers.md §1 order), scaled by `limits`.
     pub fn from_normalized(
         action: [f64; 4],
         limits: &AttitudeLimits,
@@ -142,7 +142,7 @@ pub struct InterfaceConfig {
     pub sim: SimConfig,
     /// PID gains.
     pub pid: CascadeConfig,
-    /// Time between two agent actions (s). Default 0.1 (paper, PAPERS.md §1). Must be a
+    /// Time between two agent actions (s). Default 0.1 (paper, docs/papers.md §1). Must be a
     /// whole number of physics steps (to within 1e-9).
     pub control_period: f64,
     /// What to do with a normalized action outside `[-1, 1]`. Default Reject.
@@ -212,7 +212,7 @@ impl Inner {
     }
 }
 
-/// The attitude + climb-rate interface of PAPERS.md §1: an agent action
+/// The attitude + climb-rate interface of docs/papers.md §1: an agent action
 /// `[pitch, roll, yaw rate, climb] ∈ [-1, 1]^4` is held for one control period, during
 /// which the PID inner loop runs at every physics step.
 ///
@@ -235,7 +235,7 @@ pub struct AttitudeInterface {
 }
 
 impl AttitudeInterface {
-    /// The interface with the default limits of PAPERS.md §1.
+    /// The interface with the default limits of docs/papers.md §1.
     pub fn new(config: &InterfaceConfig) -> Result<Self, QuadError> {
         Self::with_limits(config, AttitudeLimits::default())
     }

@@ -7,7 +7,7 @@
 //!
 //! | env | module | what |
 //! |---|---|---|
-//! | `quad-target` | [`target`] | PAPERS.md §2 (ETGL comparison): climb from (0, 0, 1) to (0, 0, 10) with rotor-speed actions |
+//! | `quad-target` | [`target`] | docs/papers.md §2 (ETGL comparison): climb from (0, 0, 1) to (0, 0, 10) with rotor-speed actions |
 //! | `quad-hover-crazyflie` | [`hover`] | Crazyflie 2.x hover from random states, normalized RPM actions |
 //!
 //! ```
@@ -99,7 +99,7 @@
 //! the 9 m climb of `quad-target` at the 0.03 s agent period reaches 0.5 m by 5 s.
 //!
 //! [`AttitudeInterface`] maps `[pitch, roll, yaw rate, climb] ∈ [-1, 1]^4` to
-//! 25° / 25° / 90°/s / 1.5 m/s set points (PAPERS.md §1) and holds them for a control
+//! 25° / 25° / 90°/s / 1.5 m/s set points (docs/papers.md §1) and holds them for a control
 //! period (default 0.1 s) with the PID at every physics step; [`VelocityInterface`] does
 //! the same for `[v_x, v_y, v_z, yaw rate]`.
 //!

@@ -70,7 +70,7 @@ pub struct QuadParams {
 }
 
 impl QuadParams {
-    /// The seed quadcopter of the ETGL comparison paper, Table 1 (PAPERS.md §2): m 1.25 kg,
+    /// The seed quadcopter of the ETGL comparison paper, Table 1 (docs/papers.md §2): m 1.25 kg,
     /// l 0.25 m, k_t 2.98e-5, k_d 1.14e-7, I = diag(0.0118, 0.0118, 0.0223), drag
     /// 0.15 kg/s, g 9.81, rotor speeds in [0, 900], `+` layout, no motor lag (paper).
     ///
@@ -207,7 +207,7 @@ impl Default for QuadParams {
     }
 }
 
-/// The seed quadcopter of PAPERS.md §2 (Table 1); see [`QuadParams::seed_quadcopter`].
+/// The seed quadcopter of docs/papers.md §2 (Table 1); see [`QuadParams::seed_quadcopter`].
 pub fn seed_quadcopter() -> QuadParams {
     QuadParams::seed_quadcopter()
 }

@@ -1,4 +1,4 @@
-//! `quad-target`: fly the seed quadcopter from (0, 0, 1) to (0, 0, 10) (PAPERS.md §2).
+//! `quad-target`: fly the seed quadcopter from (0, 0, 1) to (0, 0, 10) (docs/papers.md §2).
 //!
 //! - Observation: eq. 29 `s = [x, y, z, sin φ, cos φ, sin θ, cos θ, sin ψ, cos ψ, v_x, v_y, v_z]`
 //!   after each of the `action_repeat = 3` physics steps, concatenated oldest first
@@ -33,7 +33,7 @@ pub const EPISODE_RMSE: &str = "episode_rmse";
 /// Info key (episode end): the episode ended in a crash.
 pub const CRASHED: &str = "crashed";
 
-/// Configuration of `quad-target`. `Default` is the paper's setting (PAPERS.md §2).
+/// Configuration of `quad-target`. `Default` is the paper's setting (docs/papers.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
 pub struct QuadTargetConfig {

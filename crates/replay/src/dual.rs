@@ -1,5 +1,5 @@
 //! Dual-goal buffers: the I-TD3 temp window with success PER and failure uniform
-//! (PAPERS.md §1), and ETGL's goal-conditioned dual replay buffer, GDRB (PAPERS.md §2).
+//! (docs/papers.md §1), and ETGL's goal-conditioned dual replay buffer, GDRB (docs/papers.md §2).
 
 use std::collections::VecDeque;
 
@@ -54,7 +54,7 @@ pub struct DualGoalConfig {
 }
 
 impl DualGoalConfig {
-    /// I-TD3 (PAPERS.md §1, paper values): window α = 10, failure ratio β = 0.05, PER
+    /// I-TD3 (docs/papers.md §1, paper values): window α = 10, failure ratio β = 0.05, PER
     /// on the success side with the default [`PerConfig`]; each side holds `capacity`.
     pub fn itd3(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {
         Self {
@@ -68,7 +68,7 @@ impl DualGoalConfig {
         }
     }
 
-    /// ETGL GDRB (PAPERS.md §2): whole episodes to D+ or D− by episode success, both
+    /// ETGL GDRB (docs/papers.md §2): whole episodes to D+ or D− by episode success, both
     /// sampled uniformly, half of each batch from D− (ratio 0.5 is ours; the paper says
     /// only "a dynamic mixed distribution").
     pub fn gdrb(capacity: usize, obs_dim: usize, act_dim: usize) -> Self {

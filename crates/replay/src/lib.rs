@@ -27,7 +27,7 @@
 //! use kestrel_replay::{Batch, NStep, PerConfig, Prioritized, ReplayConfig, Transition};
 //! use rand::SeedableRng;
 //!
-//! // DQN with PER and 3-step returns (PAPERS.md §4: α 0.6, β 0.4).
+//! // DQN with PER and 3-step returns (docs/papers.md §4: α 0.6, β 0.4).
 //! let cfg = ReplayConfig::new(10_000, 4, 1); // a discrete action is one f32
 //! let mut buf = Prioritized::new(cfg, PerConfig::default())?
 //!     .with_n_step(NStep::new(3, 0.9)?);
@@ -59,7 +59,7 @@
 //!
 //! ## Equations
 //!
-//! Prioritized replay (Schaul et al. 2016, eqs. 1–2; PAPERS.md §4):
+//! Prioritized replay (Schaul et al. 2016, eqs. 1–2; docs/papers.md §4):
 //!
 //! * p_i = (|δ_i| + ε)^α, P(i) = p_i / Σ_k p_k (the power of a batch is taken in
 //!   SIMD, within 2e-15 relative of the exact value and with the same bits on every
@@ -68,9 +68,9 @@
 //! * w_i = (N·P(i))^−β / max_j w_j, with β annealed linearly from β0 to 1;
 //! * a new transition gets the running max priority (1 at the start).
 //!
-//! I-TD3 (PAPERS.md §1): n_failure = round(β·m), n_success = m − n_failure.
+//! I-TD3 (docs/papers.md §1): n_failure = round(β·m), n_success = m − n_failure.
 //!
-//! n-step / longest n-step (ETGL, PAPERS.md §2, eq. 24), with
+//! n-step / longest n-step (ETGL, docs/papers.md §2, eq. 24), with
 //! n = min(n_max, steps to the end of the stored episode):
 //! y_t = Σ_{k=0}^{n−1} γ^k r_{t+k} + γ^n (1 − d) Q'(s_{t+n}). See [`nstep`].
 //!

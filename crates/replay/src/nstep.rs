@@ -13,7 +13,7 @@
 //! * n = n_max.
 //!
 //! This is the longest admissible horizon n = min(n_max, steps to terminal) of ETGL
-//! (PAPERS.md §2, eq. 24):
+//! (docs/papers.md §2, eq. 24):
 //!
 //! y_t = Σ_{k=0}^{n−1} γ^k r_{t+k} + γ^n (1 − d_{t+n−1}) Q'(s_{t+n}).
 //!

@@ -22,7 +22,7 @@ pub enum WeightNorm {
     BatchMax,
 }
 
-/// Prioritized replay settings. Defaults: α = 0.6 and β0 = 0.4 (PAPERS.md §4, paper),
+/// Prioritized replay settings. Defaults: α = 0.6 and β0 = 0.4 (docs/papers.md §4, paper),
 /// ε = 1e-6 (ours), β annealed linearly to 1 over 100 000 sampled batches (ours).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PerConfig {

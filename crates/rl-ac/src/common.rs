@@ -185,15 +185,15 @@ pub enum NoiseConfig {
         /// Standard deviation.
         sigma: f32,
     },
-    /// Ornstein-Uhlenbeck, discretized as in OpenAI baselines (PAPERS.md §2 eq. 5):
+    /// Ornstein-Uhlenbeck, discretized as in OpenAI baselines (docs/papers.md §2 eq. 5):
     /// `x ← x + θ(μ − x)dt + σ√dt·ε`, μ = 0, reset to 0 at each episode start.
     /// Stationary variance `σ²dt / (1 − (1 − θdt)²)`, which is `σ²/(2θ)` as dt → 0.
     OrnsteinUhlenbeck {
         /// Mean reversion θ (DDPG: 0.15).
         theta: f32,
-        /// Scale σ (DDPG and PAPERS.md §2: 0.2).
+        /// Scale σ (DDPG and docs/papers.md §2: 0.2).
         sigma: f32,
-        /// Time step (baselines and PAPERS.md §2: 1e-2).
+        /// Time step (baselines and docs/papers.md §2: 1e-2).
         dt: f32,
     },
 }
@@ -471,7 +471,7 @@ impl Parameters for Critic {
     }
 }
 
-/// Soft target update `θ' ← τθ + (1 − τ)θ'` (DDPG/TD3/SAC, and PAPERS.md §2 eq. 28).
+/// Soft target update `θ' ← τθ + (1 − τ)θ'` (DDPG/TD3/SAC, and docs/papers.md §2 eq. 28).
 pub fn soft_update(
     target: &mut (impl Parameters + ?Sized),
     online: &(impl Parameters + ?Sized),

@@ -90,7 +90,7 @@ impl DdpgConfig {
         }
     }
 
-    /// PAPERS.md §2: actor lr 1e-4, critic lr 1e-3, batch 64, 400-300, OU σ 0.2 (θ 0.15,
+    /// docs/papers.md §2: actor lr 1e-4, critic lr 1e-3, batch 64, 400-300, OU σ 0.2 (θ 0.15,
     /// dt 1e-2, no decay), τ 0.005 and no weight decay (ours; the seed gives neither).
     pub fn etgl_paper() -> Self {
         Self {
@@ -100,7 +100,7 @@ impl DdpgConfig {
         }
     }
 
-    /// PAPERS.md §1 (the I-TD3 paper's DDPG row): γ 0.99, actor and critic lr 1e-3,
+    /// docs/papers.md §1 (the I-TD3 paper's DDPG row): γ 0.99, actor and critic lr 1e-3,
     /// τ 0.005, batch 64.
     pub fn itd3_paper() -> Self {
         Self {
@@ -111,7 +111,7 @@ impl DdpgConfig {
         }
     }
 
-    /// PAPERS.md §5 (tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32.
+    /// docs/papers.md §5 (tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32.
     pub fn tracking_paper() -> Self {
         let mut c = Self {
             actor_lr: 1e-3,

@@ -1,5 +1,5 @@
 //! ETGL-DDPG: DDPG with a goal-conditioned dual replay buffer, longest n-step returns and
-//! goal-conditioned exploration (PAPERS.md §2, seeds/quadcopter-drl-comparison-etgl.txt,
+//! goal-conditioned exploration (docs/papers.md §2, seeds/quadcopter-drl-comparison-etgl.txt,
 //! Algorithm 1 and eqs. 24–28).
 //!
 //! The learner is [`crate::ddpg`]'s; what ETGL adds:
@@ -113,7 +113,7 @@ impl NStepMode {
 }
 
 /// The count-based εt-greedy search of the original ETGL-DDPG paper (Futuhi et al. 2024,
-/// "ETGL-DDPG: a DDPG algorithm for sparse reward continuous control", PAPERS.md §2: an
+/// "ETGL-DDPG: a DDPG algorithm for sparse reward continuous control", docs/papers.md §2: an
 /// optional exploration mode). The seed documents give no equation for it; this follows
 /// the original's description — with probability ε, search for a less-visited state and
 /// run the option (action sequence) that leads there — with visit counts over SimHash codes
@@ -186,11 +186,11 @@ impl EpsTGreedy {
     }
 }
 
-/// ETGL-DDPG hyper-parameters. `Default` is PAPERS.md §2.
+/// ETGL-DDPG hyper-parameters. `Default` is docs/papers.md §2.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
 pub struct EtglConfig {
-    /// The DDPG learner (PAPERS.md §2: 400-300, actor lr 1e-4, critic lr 1e-3, batch 64,
+    /// The DDPG learner (docs/papers.md §2: 400-300, actor lr 1e-4, critic lr 1e-3, batch 64,
     /// OU σ 0.2, θ 0.15, dt 1e-2).
     pub ddpg: DdpgConfig,
     /// n-step rule (paper: longest, n_max = 5).

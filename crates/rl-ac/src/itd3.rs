@@ -1,4 +1,4 @@
-//! I-TD3: TD3 with segregated success/failure replay (PAPERS.md §1, seeds/itd3-obstacle-avoidance.txt).
+//! I-TD3: TD3 with segregated success/failure replay (docs/papers.md §1, seeds/itd3-obstacle-avoidance.txt).
 //!
 //! The learner is [`crate::td3`] unchanged; what differs is the replay, kestrel-replay's
 //! [`DualGoal`](kestrel_replay::DualGoal) buffer with [`DualGoalConfig::itd3`]:
@@ -23,7 +23,7 @@ use crate::common::{AcError, config_err};
 use crate::offpolicy::{EnvDims, ReplaySpec, Setup, entry_points, to_json};
 use crate::td3::{Td3, Td3Config};
 
-/// I-TD3 hyper-parameters. `Default` is PAPERS.md §1 (paper values).
+/// I-TD3 hyper-parameters. `Default` is docs/papers.md §1 (paper values).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
 pub struct Itd3Config {

@@ -1021,8 +1021,22 @@ macro_rules! entry_points {
         where
             E: kestrel_core::Env<Obs = Vec<f32>, Action = Vec<f32>>,
         {
+            resume_with_callbacks(config, env, eval_env, opts, &mut [])
+        }
+
+        #[doc = "[`resume`] with callbacks (progress reporting, early stopping)."]
+        pub fn resume_with_callbacks<E>(
+            config: &$cfg,
+            env: E,
+            eval_env: E,
+            opts: &kestrel_core::TrainOptions,
+            callbacks: &mut [&mut dyn kestrel_core::Callback],
+        ) -> Result<(crate::Agent, kestrel_core::TrainReport), crate::AcError>
+        where
+            E: kestrel_core::Env<Obs = Vec<f32>, Action = Vec<f32>>,
+        {
             let mut t = crate::OffPolicyTrainer::resume_with(config, $setup, env, eval_env, opts)?;
-            t.run(&mut [])?;
+            t.run(callbacks)?;
             t.finish()
         }
     };

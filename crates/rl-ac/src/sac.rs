@@ -96,7 +96,7 @@ impl SacConfig {
         }
     }
 
-    /// PAPERS.md §2: 400-300 nets, actor lr 1e-4, critic lr 1e-3, batch 64.
+    /// docs/papers.md §2: 400-300 nets, actor lr 1e-4, critic lr 1e-3, batch 64.
     pub fn etgl_paper() -> Self {
         let mut c = Self::default();
         c.off.actor_hidden = vec![400, 300];
@@ -107,7 +107,7 @@ impl SacConfig {
         c
     }
 
-    /// PAPERS.md §5 (tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32.
+    /// docs/papers.md §5 (tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32.
     pub fn tracking_paper() -> Self {
         let mut c = Self::default();
         c.off.buffer_size = 50_000;

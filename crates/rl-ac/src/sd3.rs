@@ -15,7 +15,7 @@
 //! - `y = r + γ (1 − d) softmax_β`, critic i minimizes MSE(Q_i(s, a), y), actor i maximizes
 //!   `Q_i(s, π_i(s))`, and the pair's targets move by τ.
 //!
-//! The seed's variant ([`Sd3Target::TwoCriticSoftmax`], PAPERS.md §2 eq. 18–19): the
+//! The seed's variant ([`Sd3Target::TwoCriticSoftmax`], docs/papers.md §2 eq. 18–19): the
 //! softmax over the two target critics at one target action,
 //! `Q_soft = Σ_{i=1,2} exp(β Q′_i) Q′_i / Σ_i exp(β Q′_i)` at `a′ = π′(s′)`.
 //!
@@ -106,7 +106,7 @@ impl Sd3Config {
         }
     }
 
-    /// PAPERS.md §2: 400-300, actor lr 1e-4, critic lr 1e-3, batch 64, OU σ 0.2
+    /// docs/papers.md §2: 400-300, actor lr 1e-4, critic lr 1e-3, batch 64, OU σ 0.2
     /// (θ 0.15, dt 1e-2), K = 50.
     pub fn etgl_paper() -> Self {
         let mut c = Self::default();

@@ -72,7 +72,7 @@ impl Td3Config {
         }
     }
 
-    /// PAPERS.md §1 (I-TD3 paper's TD3 row): γ 0.99, actor and critic lr 1e-3, τ 0.005,
+    /// docs/papers.md §1 (I-TD3 paper's TD3 row): γ 0.99, actor and critic lr 1e-3, τ 0.005,
     /// batch 64, 400-300 nets.
     pub fn itd3_paper() -> Self {
         let mut c = Self::default();
@@ -80,7 +80,7 @@ impl Td3Config {
         c
     }
 
-    /// PAPERS.md §2 (the extra TD3 row): actor lr 1e-4, critic lr 1e-3, batch 64, 400-300.
+    /// docs/papers.md §2 (the extra TD3 row): actor lr 1e-4, critic lr 1e-3, batch 64, 400-300.
     pub fn etgl_paper() -> Self {
         let mut c = Self::default();
         c.off.batch_size = 64;

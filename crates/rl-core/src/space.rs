@@ -324,7 +324,7 @@ impl SpaceValue for usize {
 /// How a learner's network reads an observation, as declared by the env's observation
 /// space: a `Box` of any shape is a flat vector (an MLP); `Tuple([Box [c, h, w], Box [d]])`
 /// is an image in C order followed by a vector in one flat `Vec<f32>` of length
-/// `c·h·w + d` (the multi-input net of PAPERS.md §3); a tuple of other boxes is their
+/// `c·h·w + d` (the multi-input net of docs/papers.md §3); a tuple of other boxes is their
 /// concatenation. Shared by the Q-networks of kestrel-value and the policies of kestrel-pg.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[non_exhaustive]

@@ -56,7 +56,7 @@
 //! `Tuple([Box [c, h, w], Box [d]])` (an image followed by a vector in one flat
 //! `Vec<f32>`) gets kestrel-nn's multi-input net for both the actor and the critic: the
 //! image through the Nature CNN, the vector through linear 16 + ReLU, concatenated, then
-//! the head (PAPERS.md §3).
+//! the head (docs/papers.md §3).
 //!
 //! ## Equations
 //!

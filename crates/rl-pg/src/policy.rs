@@ -81,11 +81,11 @@ pub struct NetConfig {
     pub ortho_init: bool,
     /// Initial `log σ` of the Gaussian head (SB3: 0).
     pub log_std_init: f32,
-    /// Image + vector observations: width of the vector branch (PAPERS.md §3: 16).
+    /// Image + vector observations: width of the vector branch (docs/papers.md §3: 16).
     #[serde(default = "default_vector_hidden")]
     pub vector_hidden: usize,
     /// Image + vector observations: hidden widths of the ReLU head after the
-    /// concatenation (PAPERS.md §3: none).
+    /// concatenation (docs/papers.md §3: none).
     #[serde(default)]
     pub cnn_head_hidden: Vec<usize>,
 }
@@ -109,7 +109,7 @@ impl Default for NetConfig {
 
 /// One network of the actor-critic, on flat observations `[b, layout.flat_dim()]`: an MLP
 /// for vector observations, or kestrel-nn's [`MultiInputNet`] (image through the Nature
-/// CNN, vector through linear 16 + ReLU, concatenated, then the head; PAPERS.md §3) for
+/// CNN, vector through linear 16 + ReLU, concatenated, then the head; docs/papers.md §3) for
 /// image + vector observations, which it splits as [`ObsLayout`] says.
 #[derive(Debug, Clone, PartialEq)]
 #[allow(clippy::large_enum_variant)] // built once per run, never moved in a hot loop

@@ -96,7 +96,7 @@ impl Default for PpoConfig {
 }
 
 impl PpoConfig {
-    /// PAPERS.md §3 (the depth-camera corridor thesis): batch 128, lr 1e-4, clip 0.1,
+    /// docs/papers.md §3 (the depth-camera corridor thesis): batch 128, lr 1e-4, clip 0.1,
     /// max grad norm 0.5; the rest SB3's.
     pub fn corridor() -> Self {
         Self {

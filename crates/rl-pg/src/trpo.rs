@@ -86,7 +86,7 @@ impl Default for TrpoConfig {
 }
 
 impl TrpoConfig {
-    /// PAPERS.md §3 (the depth-camera corridor thesis): batch 128, lr 1e-4; the rest SB3's.
+    /// docs/papers.md §3 (the depth-camera corridor thesis): batch 128, lr 1e-4; the rest SB3's.
     pub fn corridor() -> Self {
         Self {
             batch_size: 128,

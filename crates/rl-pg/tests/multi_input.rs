@@ -1,4 +1,4 @@
-//! Image + vector observations (PAPERS.md §3): the policy's log-probabilities and gradients
+//! Image + vector observations (docs/papers.md §3): the policy's log-probabilities and gradients
 //! through the multi-input net match finite differences, TRPO's Fisher-vector product
 //! through the CNN equals an explicit Fisher, and PPO learns a small synthetic task that
 //! needs both the image and the vector.

@@ -1,6 +1,6 @@
-//! One DQN gradient step: (1) MLP 4 × 512 on a 9-D observation (PAPERS.md §4), batch 64,
+//! One DQN gradient step: (1) MLP 4 × 512 on a 9-D observation (docs/papers.md §4), batch 64,
 //! prioritized replay (sample + update + priority update); (2) the multi-input Nature-CNN
-//! net on 1 × 150 × 150 depth + a 9-D vector (PAPERS.md §3), batch 32, uniform replay.
+//! net on 1 × 150 × 150 depth + a 9-D vector (docs/papers.md §3), batch 32, uniform replay.
 //! The PyTorch anchor is `benches/torch_dqn_step.py`.
 
 use std::hint::black_box;

@@ -4,7 +4,7 @@
 //! clipping, train frequency, learning starts and gradient steps per update.
 //!
 //! Read top to bottom: the config ([`DqnConfig`], defaults = the paper, presets for
-//! PAPERS.md §3–§5), the networks ([`DqnAgent`]), the update step ("ALGO LOGIC"), acting,
+//! docs/papers.md §3–§5), the networks ([`DqnAgent`]), the update step ("ALGO LOGIC"), acting,
 //! and the training loop ([`DqnTrainer`], [`train`], [`resume`]).
 //!
 //! The TD target of DQN (Mnih et al. 2015, Algorithm 1 and the loss of eq. 2; written as
@@ -90,7 +90,7 @@ pub enum TdLoss {
     Mse,
 }
 
-/// Early stopping on no improvement of the evaluation return (the thesis rule, PAPERS.md
+/// Early stopping on no improvement of the evaluation return (the thesis rule, docs/papers.md
 /// §3: an evaluation every 500 steps, patience 10, not before 40 000 steps).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct EarlyStop {
@@ -192,7 +192,7 @@ impl DqnConfig {
         self
     }
 
-    /// PAPERS.md §3 (corridor thesis): 50k steps, ε 0.9 → 0.01 over 60%, lr 1e-4, batch
+    /// docs/papers.md §3 (corridor thesis): 50k steps, ε 0.9 → 0.01 over 60%, lr 1e-4, batch
     /// 64, buffer 50k (paper); multi-input Nature CNN + linear 16 when the env declares an
     /// image; early stopping (10 evaluations, minimum 40k; evaluate every 500 steps). The
     /// rest is ours: learning starts 1000, train every 4 steps, target copy every 1000.
@@ -213,7 +213,7 @@ impl DqnConfig {
         }
     }
 
-    /// PAPERS.md §4 (kinodynamic planning): 4 × 512 ReLU MLP, Adam lr 5e-4, γ 0.9, ε 1.0 →
+    /// docs/papers.md §4 (kinodynamic planning): 4 × 512 ReLU MLP, Adam lr 5e-4, γ 0.9, ε 1.0 →
     /// 0.05 over 90%, PER α 0.6 β 0.4 with max-normalized IS weights, an update after every
     /// 1024 new experiences (paper). Ours: 64 gradient steps of batch 64 per update, buffer
     /// 100k, learning starts 1024, target copy every 2048 steps (the paper copies every
@@ -237,7 +237,7 @@ impl DqnConfig {
         }
     }
 
-    /// PAPERS.md §4 at a test-sized budget: [`KINODYNAMIC_SMALL_STEPS`] = 300 000 env steps
+    /// docs/papers.md §4 at a test-sized budget: [`KINODYNAMIC_SMALL_STEPS`] = 300 000 env steps
     /// (about 5000 episodes; the paper trains 25M episodes) for scenario 2 of the double
     /// integrator with normalized observations and relative goals. On the 3-D scenario-2
     /// benchmark (500 instances from random starts at rest) it reaches 93.6%, 93.2%, 94.0%,
@@ -305,7 +305,7 @@ impl DqnConfig {
         }
     }
 
-    /// PAPERS.md §5 (navigation and tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32, ε 1.0
+    /// docs/papers.md §5 (navigation and tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32, ε 1.0
     /// → 0.01 (paper). Ours: over 50% of training, 2 × 256 MLP, learning starts 1000,
     /// target copy every 1000 steps.
     pub fn tracking() -> Self {
@@ -1333,6 +1333,19 @@ pub fn resume<E>(
 where
     E: Env<Obs = Vec<f32>, Action = usize>,
 {
+    resume_with_callbacks(env, eval_env, opts, &mut [])
+}
+
+/// [`resume`] with callbacks (progress reporting, early stopping).
+pub fn resume_with_callbacks<E>(
+    env: E,
+    eval_env: E,
+    opts: &TrainOptions,
+    callbacks: &mut [&mut dyn Callback],
+) -> Result<(DqnAgent, TrainReport), ValueError>
+where
+    E: Env<Obs = Vec<f32>, Action = usize>,
+{
     let Some(dir) = &opts.run_dir else {
         return Err(ValueError::Checkpoint(
             "resume needs TrainOptions::run_dir".into(),
@@ -1347,7 +1360,7 @@ where
         replay: read(REPLAY_FILE)?,
     };
     let mut t = DqnTrainer::restore(&ck, env, eval_env, opts)?;
-    t.run(&mut [])?;
+    t.run(callbacks)?;
     t.finish()
 }
 

@@ -8,7 +8,7 @@
 //! ε-greedy exploration schedules (linear over a fraction of training, or exponential).
 //!
 //! Q-networks come from `kestrel-nn`: an MLP for vector observations, and the multi-input
-//! Nature-CNN net for image + vector observations (PAPERS.md §3). The env's observation
+//! Nature-CNN net for image + vector observations (docs/papers.md §3). The env's observation
 //! space declares which: a `Box` gets the MLP, `Tuple([Box [c, h, w], Box [d]])` the
 //! multi-input net, so the same agent code runs on both.
 //!
@@ -78,7 +78,7 @@
 //!
 //! ## Presets
 //!
-//! [`DqnConfig::mnih2015`] (the default), [`DqnConfig::corridor`] (PAPERS.md §3: ε 0.9 →
+//! [`DqnConfig::mnih2015`] (the default), [`DqnConfig::corridor`] (docs/papers.md §3: ε 0.9 →
 //! 0.01 over 60%, lr 1e-4, batch 64, buffer 50k, early stopping), [`DqnConfig::kinodynamic`]
 //! (§4: 4 × 512, lr 5e-4, γ 0.9, ε 1.0 → 0.05 over 90%, PER α 0.6 β 0.4, update every
 //! 1024 steps), [`DqnConfig::kinodynamic_small`] (§4 at a 300k-step budget: 128-128, Huber,

@@ -1,5 +1,5 @@
 //! Q-networks: an MLP for vector observations and the multi-input Nature-CNN net for
-//! image + vector observations (PAPERS.md §3), with an optional dueling head.
+//! image + vector observations (docs/papers.md §3), with an optional dueling head.
 //!
 //! The observation layout is declared by the env's observation space ([`ObsLayout::from_space`]):
 //! a plain `Box` is a vector and gets an MLP; `Tuple([Box [c, h, w], Box [d]])` is an image

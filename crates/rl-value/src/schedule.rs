@@ -10,7 +10,7 @@ use crate::error::{ValueError, config_err};
 pub enum EpsilonSchedule {
     /// ε(t) = start + (end − start) · min(1, t / (fraction · T)): linear over the first
     /// `fraction` of training, then constant (Mnih et al. 2015; SB3's
-    /// `exploration_fraction`). PAPERS.md §3: 0.9 → 0.01 over 0.6; §4: 1.0 → 0.05 over 0.9.
+    /// `exploration_fraction`). docs/papers.md §3: 0.9 → 0.01 over 0.6; §4: 1.0 → 0.05 over 0.9.
     Linear {
         /// ε at step 0.
         start: f64,
@@ -129,7 +129,7 @@ mod tests {
 
     #[test]
     fn linear_hits_its_end_points() {
-        // PAPERS.md §3: 0.9 -> 0.01 over 60% of 50k steps = 30k steps.
+        // docs/papers.md §3: 0.9 -> 0.01 over 60% of 50k steps = 30k steps.
         let s = EpsilonSchedule::linear(0.9, 0.01, 0.6);
         assert_eq!(s.value(0, 50_000), 0.9);
         assert!((s.value(15_000, 50_000) - 0.455).abs() < 1e-12);

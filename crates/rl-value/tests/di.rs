@@ -1,4 +1,4 @@
-//! DQN on the kinodynamic double integrator, scenario 2 in 3-D (PAPERS.md §4): random
+//! DQN on the kinodynamic double integrator, scenario 2 in 3-D (docs/papers.md §4): random
 //! start at rest, random goal in the state. The acceptance: ≥ 90% success on 500
 //! random planning instances.
 //!

@@ -1,0 +1,531 @@
+//! `kestrel report DIR... --out DIR`: merges run directories into tables and figures.
+//!
+//! The run directories may come from one `reproduce` or from the shards of a `sweep` run
+//! on many machines: the report finds every `job.toml` under the given directories, checks
+//! that they all belong to one study with one config per cell, and writes:
+//!
+//! - `tables.md`: per cell and metric the mean over seeds with its 95% stratified-bootstrap
+//!   confidence interval and the IQM, and the paper's numbers beside ours with a met / not
+//!   met column. It holds no wall times, host names or paths, so the tables of a sharded
+//!   run and of a local one are byte-identical;
+//! - `summary.csv`: the same numbers, one row per cell and metric;
+//! - `curves/<cell>.csv` and `curves.svg`: the learning curves (evaluations during
+//!   training), the mean over seeds with a ±1 standard deviation band;
+//! - `figures/`: the paper's own figures of each cell (for §4, the success maps);
+//! - `report.md`: all of it, with the budget, the runs and their wall times.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use kestrel_core::stats::{iqm, mean, std_dev, stratified_bootstrap_ci};
+
+use crate::error::{Error, read_text, write_atomic};
+use crate::plot::{Curve, curves_svg};
+use crate::reproduce::run::{JOB_FILE, JobSpec, METRICS_FILE, RunMetrics};
+use crate::reproduce::{Cell, Metric, Paper, Unit, paper};
+
+/// Bootstrap resamples of each confidence interval.
+pub const BOOTSTRAP_REPS: usize = 10_000;
+
+/// One run directory found under the inputs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FoundRun {
+    /// The directory.
+    pub dir: PathBuf,
+    /// Its `job.toml`.
+    pub spec: JobSpec,
+    /// Its `metrics.json`, if it finished.
+    pub metrics: Option<RunMetrics>,
+}
+
+/// Every run directory (a directory with a `job.toml`) under `roots`, sorted by path.
+pub fn find_runs(roots: &[PathBuf]) -> Result<Vec<FoundRun>, Error> {
+    let mut dirs = Vec::new();
+    for root in roots {
+        if !root.is_dir() {
+            return Err(Error::Invalid(format!(
+                "{} is not a directory",
+                root.display()
+            )));
+        }
+        walk(root, &mut dirs)?;
+    }
+    dirs.sort();
+    dirs.dedup();
+    dirs.into_iter()
+        .map(|dir| {
+            let spec = JobSpec::read(&dir)?;
+            let metrics = if dir.join(METRICS_FILE).is_file() {
+                Some(RunMetrics::read(&dir)?)
+            } else {
+                None
+            };
+            Ok(FoundRun { dir, spec, metrics })
+        })
+        .collect()
+}
+
+fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), Error> {
+    if dir.join(JOB_FILE).is_file() {
+        out.push(dir.to_path_buf());
+        return Ok(());
+    }
+    let entries = std::fs::read_dir(dir).map_err(Error::io("read directory", dir))?;
+    let mut subdirs: Vec<PathBuf> = entries
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.is_dir())
+        .collect();
+    subdirs.sort();
+    for d in subdirs {
+        walk(&d, out)?;
+    }
+    Ok(())
+}
+
+/// Statistics of one metric of one cell over seeds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellStat {
+    /// Seeds with a value.
+    pub n: usize,
+    /// Mean.
+    pub mean: f64,
+    /// 95% bootstrap interval of the mean.
+    pub low: f64,
+    /// Upper end.
+    pub high: f64,
+    /// Interquartile mean.
+    pub iqm: f64,
+    /// Smallest value.
+    pub min: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl CellStat {
+    /// The statistics of `values` (seeds in order).
+    pub fn of(values: &[f64]) -> Self {
+        let ci = stratified_bootstrap_ci(&[values.to_vec()], mean, BOOTSTRAP_REPS, 0.95, 0);
+        Self {
+            n: values.len(),
+            mean: mean(values),
+            low: ci.low,
+            high: ci.high,
+            iqm: iqm(values),
+            min: values.iter().copied().fold(f64::INFINITY, f64::min),
+            max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        }
+    }
+
+    fn show(&self, unit: Unit) -> String {
+        if self.n > 1 {
+            format!(
+                "{} [{}, {}]",
+                unit.format(self.mean),
+                unit.format(self.low),
+                unit.format(self.high)
+            )
+        } else {
+            unit.format(self.mean)
+        }
+    }
+}
+
+/// What a report found and wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReportSummary {
+    /// The study.
+    pub study: String,
+    /// Finished runs.
+    pub finished: usize,
+    /// Runs without metrics yet.
+    pub unfinished: Vec<PathBuf>,
+    /// `report.md`.
+    pub report: PathBuf,
+    /// `tables.md`.
+    pub tables: PathBuf,
+    /// Claims of the paper, met / total.
+    pub claims_met: (usize, usize),
+}
+
+/// The cells of the study, in table order, with their runs (sorted by seed).
+struct Grouped<'a> {
+    study: String,
+    paper: Option<Paper>,
+    cells: Vec<(Cell, Vec<&'a FoundRun>)>,
+}
+
+fn group(runs: &[FoundRun]) -> Result<Grouped<'_>, Error> {
+    let first = runs
+        .first()
+        .ok_or_else(|| Error::Invalid("no run directories (no job.toml) found".into()))?;
+    if let Some(other) = runs.iter().find(|r| r.spec.study != first.spec.study) {
+        return Err(Error::Mismatch(format!(
+            "run directories of different studies: `{}` ({}) and `{}` ({}); report them separately",
+            first.spec.study,
+            first.dir.display(),
+            other.spec.study,
+            other.dir.display()
+        )));
+    }
+    let study = first.spec.study.clone();
+    let paper = if study.starts_with(crate::reproduce::run::GRID_PREFIX) {
+        None
+    } else {
+        Some(paper(&study)?)
+    };
+    let mut by_cell: BTreeMap<String, Vec<&FoundRun>> = BTreeMap::new();
+    for r in runs {
+        by_cell.entry(r.spec.cell.id.clone()).or_default().push(r);
+    }
+    let mut cells = Vec::new();
+    for (id, mut rs) in by_cell {
+        rs.sort_by_key(|r| r.spec.seed);
+        let a = rs[0];
+        for b in &rs[1..] {
+            if b.spec.seed == a.spec.seed {
+                return Err(Error::Mismatch(format!(
+                    "cell {id}, seed {} appears twice: {} and {}",
+                    a.spec.seed,
+                    a.dir.display(),
+                    b.dir.display()
+                )));
+            }
+            let mut bs = b.spec.clone();
+            bs.seed = a.spec.seed;
+            if let Some(d) = a.spec.difference(&bs) {
+                return Err(Error::Mismatch(format!(
+                    "cell {id}: {} and {} are runs of different configs ({d})",
+                    a.dir.display(),
+                    b.dir.display()
+                )));
+            }
+            let (ca, cb) = (a.dir.join("config.toml"), b.dir.join("config.toml"));
+            if ca.is_file() && cb.is_file() && read_text(&ca)? != read_text(&cb)? {
+                return Err(Error::Mismatch(format!(
+                    "cell {id}: {} and {} differ (different learner configs)",
+                    ca.display(),
+                    cb.display()
+                )));
+            }
+        }
+        for pair in rs.windows(2) {
+            if pair[0].spec.seed == pair[1].spec.seed {
+                return Err(Error::Mismatch(format!(
+                    "cell {id}, seed {} appears twice: {} and {}",
+                    pair[0].spec.seed,
+                    pair[0].dir.display(),
+                    pair[1].dir.display()
+                )));
+            }
+        }
+        cells.push((a.spec.cell.clone(), rs));
+    }
+    if let Some(p) = &paper {
+        let order = |c: &Cell| p.cells.iter().position(|x| x.id == c.id).unwrap_or(usize::MAX);
+        cells.sort_by_key(|(c, _)| order(c));
+    }
+    Ok(Grouped {
+        study,
+        paper,
+        cells,
+    })
+}
+
+/// The metrics of the table: the paper's, or for a grid every key the runs report.
+fn metrics_of(g: &Grouped<'_>) -> Vec<Metric> {
+    if let Some(p) = &g.paper {
+        return p.metrics.clone();
+    }
+    let mut keys: Vec<String> = g
+        .cells
+        .iter()
+        .flat_map(|(_, rs)| rs.iter())
+        .filter_map(|r| r.metrics.as_ref())
+        .flat_map(|m| m.evaluation.metrics.keys().cloned())
+        .collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .map(|k| {
+            let k: &'static str = Box::leak(k.into_boxed_str());
+            Metric {
+                key: k,
+                label: k,
+                unit: Unit::Plain,
+                higher_is_better: true,
+            }
+        })
+        .collect()
+}
+
+fn values(rs: &[&FoundRun], key: &str) -> Vec<f64> {
+    rs.iter()
+        .filter_map(|r| r.metrics.as_ref())
+        .filter_map(|m| m.evaluation.metrics.get(key).copied())
+        .collect()
+}
+
+/// Reads `eval.csv` of a run: `(step, value of column)`.
+fn eval_curve(dir: &Path, column: &str) -> Result<Vec<(f64, f64)>, Error> {
+    let path = dir.join("eval.csv");
+    if !path.is_file() {
+        return Ok(Vec::new());
+    }
+    let text = read_text(&path)?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let col = header.iter().position(|h| *h == column).or_else(|| header.iter().position(|h| *h == "mean_return"));
+    let Some(col) = col else {
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let (Some(s), Some(v)) = (f.first(), f.get(col)) else {
+            continue;
+        };
+        if let (Ok(s), Ok(v)) = (s.parse::<f64>(), v.parse::<f64>()) {
+            out.push((s, v));
+        }
+    }
+    Ok(out)
+}
+
+/// Writes the report of the runs under `roots` into `out`.
+pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
+    let runs = find_runs(roots)?;
+    let g = group(&runs)?;
+    let metrics = metrics_of(&g);
+    std::fs::create_dir_all(out).map_err(Error::io("create directory", out))?;
+
+    // Statistics per cell and metric.
+    let mut stats: BTreeMap<(String, String), CellStat> = BTreeMap::new();
+    for (cell, rs) in &g.cells {
+        for m in &metrics {
+            let v = values(rs, m.key);
+            if !v.is_empty() {
+                stats.insert((cell.id.clone(), m.key.to_string()), CellStat::of(&v));
+            }
+        }
+    }
+
+    // tables.md and summary.csv: deterministic, no times or paths.
+    let mut tables = String::new();
+    let title = g.paper.as_ref().map_or_else(
+        || format!("Sweep `{}`", g.study),
+        |p| format!("§{} `{}`: {}", p.section, p.id, p.title),
+    );
+    let first = &g.cells[0].1[0].spec;
+    let _ = writeln!(tables, "# {title}\n");
+    let _ = writeln!(
+        tables,
+        "Mode `{}`. Means over training seeds with 95% stratified-bootstrap confidence \
+         intervals ({BOOTSTRAP_REPS} resamples) in brackets; evaluation instances from seed {}.\n",
+        first.mode.name(),
+        first.eval_seed
+    );
+    let mut met = (0, 0);
+    if let Some(p) = &g.paper {
+        let _ = writeln!(tables, "## Against the paper\n");
+        let _ = writeln!(
+            tables,
+            "| paper's row | source | cell | paper | ours: mean [95% CI] | IQM | seeds | met |\n|---|---|---|---|---|---|---|---|"
+        );
+        for c in &p.claims {
+            let m = p.metric(c.metric).copied();
+            let unit = m.map_or(Unit::Plain, |m| m.unit);
+            let higher = m.is_none_or(|m| m.higher_is_better);
+            let label = p.cell(c.cell).map_or(c.cell, |x| x.label.as_str());
+            let (ours, iq, n, verdict) = match stats.get(&(c.cell.to_string(), c.metric.to_string())) {
+                Some(s) => {
+                    met.1 += 1;
+                    let ok = if higher { s.mean >= c.value } else { s.mean <= c.value };
+                    let sure = if higher { s.low >= c.value } else { s.high <= c.value };
+                    let refuted = if higher { s.high < c.value } else { s.low > c.value };
+                    if ok {
+                        met.0 += 1;
+                    }
+                    let v = match (ok, sure, refuted) {
+                        (true, true, _) => "met (CI above)",
+                        (true, false, _) => "met (CI overlaps)",
+                        (false, _, true) => "not met (CI below)",
+                        (false, _, false) => "not met (CI overlaps)",
+                    };
+                    (s.show(unit), unit.format(s.iqm), s.n.to_string(), v)
+                }
+                None => ("—".into(), "—".into(), "0".into(), "no runs"),
+            };
+            let _ = writeln!(
+                tables,
+                "| {} | {} | {label} | {} | {ours} | {iq} | {n} | {verdict} |",
+                c.what,
+                c.source,
+                unit.format(c.value)
+            );
+        }
+        let _ = writeln!(tables);
+    }
+    let _ = writeln!(tables, "## Every cell\n");
+    let shown: Vec<&Metric> = metrics
+        .iter()
+        .filter(|m| stats.keys().any(|(_, k)| k == m.key))
+        .collect();
+    let _ = write!(tables, "| cell | seeds |");
+    for m in &shown {
+        let _ = write!(tables, " {} |", m.label);
+    }
+    let _ = write!(tables, "\n|---|---|");
+    for _ in &shown {
+        let _ = write!(tables, "---|");
+    }
+    let _ = writeln!(tables);
+    let mut csv = String::from("study,cell,label,metric,n,mean,ci_low,ci_high,iqm,min,max\n");
+    for (cell, rs) in &g.cells {
+        let n = rs.iter().filter(|r| r.metrics.is_some()).count();
+        let _ = write!(tables, "| {} | {n} |", cell.label);
+        for m in &shown {
+            match stats.get(&(cell.id.clone(), m.key.to_string())) {
+                Some(s) => {
+                    let _ = write!(tables, " {} |", s.show(m.unit));
+                    let _ = writeln!(
+                        csv,
+                        "{},{},\"{}\",{},{},{},{},{},{},{},{}",
+                        g.study, cell.id, cell.label, m.key, s.n, s.mean, s.low, s.high, s.iqm,
+                        s.min, s.max
+                    );
+                }
+                None => {
+                    let _ = write!(tables, " — |");
+                }
+            }
+        }
+        let _ = writeln!(tables);
+    }
+    let tables_path = out.join("tables.md");
+    write_atomic(&tables_path, tables.as_bytes())?;
+    write_atomic(&out.join("summary.csv"), csv.as_bytes())?;
+
+    // Learning curves.
+    let column = g.paper.as_ref().map_or("mean_return", |p| p.curve);
+    let mut curves = Vec::new();
+    for (cell, rs) in &g.cells {
+        let per_seed: Vec<Vec<(f64, f64)>> = rs
+            .iter()
+            .map(|r| eval_curve(&r.dir, column))
+            .collect::<Result<_, _>>()?;
+        let len = per_seed.iter().map(Vec::len).min().unwrap_or(0);
+        if len == 0 {
+            continue;
+        }
+        let mut points = Vec::new();
+        let mut c = String::from("step,mean,std,low,high,seeds\n");
+        for i in 0..len {
+            let step = per_seed[0][i].0;
+            let v: Vec<f64> = per_seed.iter().map(|s| s[i].1).collect();
+            let (m, sd) = (mean(&v), if v.len() > 1 { std_dev(&v) } else { 0.0 });
+            let _ = writeln!(c, "{step},{m},{sd},{},{},{}", m - sd, m + sd, v.len());
+            points.push((step, m, m - sd, m + sd));
+        }
+        write_atomic(&out.join("curves").join(format!("{}.csv", cell.id)), c.as_bytes())?;
+        curves.push(Curve {
+            label: cell.label.clone(),
+            points,
+        });
+    }
+    let curve_figure = if curves.is_empty() {
+        None
+    } else {
+        let path = out.join("curves.svg");
+        curves_svg(
+            &path,
+            &format!("{}: evaluation during training (mean ± 1 sd over seeds)", g.study),
+            "env steps",
+            column,
+            &curves,
+        )?;
+        Some("curves.svg")
+    };
+
+    // The paper's figures: those of each cell's first finished seed.
+    let mut figures: Vec<(String, String)> = Vec::new();
+    for (cell, rs) in &g.cells {
+        if let Some(r) = rs.iter().find(|r| r.metrics.is_some())
+            && let Some(m) = &r.metrics
+        {
+            for (name, caption) in &m.evaluation.figures {
+                let src = r.dir.join(name);
+                let dst_name = format!("{}-seed{}-{name}", cell.id, r.spec.seed);
+                let dst = out.join("figures").join(&dst_name);
+                let bytes = std::fs::read(&src).map_err(Error::io("read", &src))?;
+                write_atomic(&dst, &bytes)?;
+                figures.push((format!("figures/{dst_name}"), caption.clone()));
+            }
+        }
+    }
+
+    // report.md: the tables plus notes, figures and the runs.
+    let unfinished: Vec<PathBuf> = runs
+        .iter()
+        .filter(|r| r.metrics.is_none())
+        .map(|r| r.dir.clone())
+        .collect();
+    let mut md = tables.clone();
+    if let Some(p) = &g.paper {
+        let note = match first.mode {
+            crate::reproduce::Mode::Quick => p.quick_note,
+            crate::reproduce::Mode::Full => p.full_note,
+        };
+        let _ = writeln!(md, "## Budget\n\n{note}\n");
+        let b = first.budget;
+        let _ = writeln!(
+            md,
+            "Per trained run: {} env steps, an evaluation of {} episodes every {} steps, \
+             {} final evaluation instances. Specification: `docs/papers.md` §{}.\n",
+            b.steps, b.eval_episodes, b.eval_every, b.instances, p.section
+        );
+    }
+    if let Some(f) = curve_figure {
+        let _ = writeln!(md, "## Learning curves\n\n![learning curves]({f})\n");
+        let _ = writeln!(md, "Per-cell CSVs are in `curves/`.\n");
+    }
+    if !figures.is_empty() {
+        let _ = writeln!(md, "## Figures\n");
+        for (f, caption) in &figures {
+            let _ = writeln!(md, "![{caption}]({f})\n\n*{caption}*\n");
+        }
+    }
+    let _ = writeln!(md, "## Runs\n\n| run | steps | training s | evaluation s |\n|---|---|---|---|");
+    let mut total = 0.0;
+    for r in &runs {
+        if let Some(m) = &r.metrics {
+            total += m.train_seconds + m.eval_seconds;
+            let _ = writeln!(
+                md,
+                "| {} | {} | {:.1} | {:.1} |",
+                r.spec.label(),
+                m.steps,
+                m.train_seconds,
+                m.eval_seconds
+            );
+        }
+    }
+    let _ = writeln!(md, "\nSum of run times: {:.1} s (core-seconds; runs ran in parallel).\n", total);
+    if !unfinished.is_empty() {
+        let _ = writeln!(md, "## Unfinished runs (not in the tables)\n");
+        for d in &unfinished {
+            let _ = writeln!(md, "- `{}`", d.display());
+        }
+    }
+    let report_path = out.join("report.md");
+    write_atomic(&report_path, md.as_bytes())?;
+    Ok(ReportSummary {
+        study: g.study,
+        finished: runs.len() - unfinished.len(),
+        unfinished,
+        report: report_path,
+        tables: tables_path,
+        claims_met: met,
+    })
+}
