@@ -18,8 +18,8 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
-use kestrel_core::{Env, Info, Step};
 use kestrel_core::stats::{mean, std_dev};
+use kestrel_core::{Env, Info, Step};
 
 use crate::error::{BoxError, Error};
 use crate::policy::Policy;
@@ -154,11 +154,7 @@ fn info_map(info: &Info) -> BTreeMap<String, f64> {
     info.iter().map(|(k, v)| (k.to_string(), v)).collect()
 }
 
-fn play<E, F>(
-    env: &mut E,
-    mut act: F,
-    opts: &EvalOptions,
-) -> Result<Vec<EpisodeResult>, BoxError>
+fn play<E, F>(env: &mut E, mut act: F, opts: &EvalOptions) -> Result<Vec<EpisodeResult>, BoxError>
 where
     E: Env<Obs = Vec<f32>> + ?Sized,
     F: FnMut(&[f32]) -> Result<E::Action, BoxError>,

@@ -8,8 +8,8 @@ use clap::{Args, Parser, Subcommand};
 use kestrel::eval::{EvalOptions, evaluate_run};
 use kestrel::progress::Progress;
 use kestrel::registry::{describe_space, envs, make_env};
-use kestrel::reproduce::run::{Job, Selection, paper_jobs, run_jobs};
-use kestrel::reproduce::{BudgetOverrides, Mode, paper, paper_ids};
+use kestrel::reproduce::run::{Selection, run_jobs};
+use kestrel::reproduce::{BudgetOverrides, Mode};
 use kestrel::sweep::{Shard, Spec, slurm_script};
 use kestrel::train::{TrainOutcome, TrainRequest};
 
@@ -223,7 +223,10 @@ impl RunArgs {
         opt("--seeds", self.seeds.map(|v| v.to_string()));
         opt("--steps", self.steps.map(|v| v.to_string()));
         opt("--instances", self.instances.map(|v| v.to_string()));
-        opt("--checkpoint-every", self.checkpoint_every.map(|v| v.to_string()));
+        opt(
+            "--checkpoint-every",
+            self.checkpoint_every.map(|v| v.to_string()),
+        );
         opt("--eval-every", self.eval_every.map(|v| v.to_string()));
         for c in &self.cells {
             a.push("--cell".into());
@@ -443,59 +446,38 @@ fn eval(dir: &std::path::Path, episodes: usize, seed: u64, csv: Option<PathBuf>)
     Ok(())
 }
 
-fn run_and_report(ids: &[&str], jobs: &[Job], run: &RunArgs, out: &std::path::Path) -> CliResult {
-    let j = run.jobs();
-    println!(
-        "{} run(s) of {}, {j} at a time, into {}",
-        jobs.len(),
-        ids.join(", "),
-        out.display()
-    );
-    let progress = Progress::new(jobs.len());
-    let batch = run_jobs(jobs, j, &progress);
-    if let Ok(b) = &batch {
+fn reproduce(which: &str, run: &RunArgs) -> CliResult {
+    let out = run.out();
+    let ids = [which];
+    let progress = Progress::new(0);
+    let r = kestrel::reproduce::reproduce(&ids, run.mode(), &run.selection(), run.jobs(), &out, &progress)?;
+    if let Ok(b) = &r.batch {
         println!("all runs finished in {:.1} s", b.seconds);
     }
-    let mut reports = Vec::new();
-    for id in ids {
-        let dir = out.join(id);
-        let rep_dir = dir.join("report");
-        match kestrel::report::report(std::slice::from_ref(&dir), &rep_dir) {
-            Ok(r) => {
-                print!("\n{}", std::fs::read_to_string(&r.tables).unwrap_or_default());
+    let mut paths = Vec::new();
+    for (id, rep) in &r.reports {
+        match rep {
+            Ok(rep) => {
+                print!("\n{}", std::fs::read_to_string(&rep.tables).unwrap_or_default());
                 println!(
                     "{id}: {} of {} of the paper's numbers met; report: {}",
-                    r.claims_met.0,
-                    r.claims_met.1,
-                    r.report.display()
+                    rep.claims_met.0,
+                    rep.claims_met.1,
+                    rep.report.display()
                 );
-                reports.push(r.report);
+                paths.push(rep.report.clone());
             }
             Err(e) => eprintln!("{id}: no report: {e}"),
         }
     }
-    batch?;
-    if reports.len() > 1 {
+    r.batch?;
+    if paths.len() > 1 {
         println!("\nreports:");
-        for r in &reports {
-            println!("  {}", r.display());
+        for p in &paths {
+            println!("  {}", p.display());
         }
     }
     Ok(())
-}
-
-fn reproduce(which: &str, run: &RunArgs) -> CliResult {
-    let ids: Vec<&str> = if which == "all" {
-        paper_ids()
-    } else {
-        vec![paper(which)?.id]
-    };
-    let out = run.out();
-    let mut jobs = Vec::new();
-    for id in &ids {
-        jobs.extend(paper_jobs(&paper(id)?, run.mode(), &run.selection(), &out)?);
-    }
-    run_and_report(&ids, &jobs, run, &out)
 }
 
 fn report(dirs: &[PathBuf], out: Option<PathBuf>) -> CliResult {
@@ -537,7 +519,10 @@ fn sweep(
             Spec::Paper(id) => id.clone(),
         };
         let out_abs = std::path::absolute(&out)?;
-        print!("{}", slurm_script(&exe, &spec_abs, &run.passthrough(), n, &out_abs));
+        print!(
+            "{}",
+            slurm_script(&exe, &spec_abs, &run.passthrough(), n, &out_abs)
+        );
         return Ok(());
     }
     let shard = shard.unwrap_or(Shard { index: 0, count: 1 });
@@ -558,7 +543,10 @@ fn sweep(
     let progress = Progress::new(jobs.len());
     let b = run_jobs(&jobs, run.jobs(), &progress)?;
     std::fs::create_dir_all(&out)?;
-    kestrel::core::harness::atomic_write(&shard.done_file(&out), b.statuses.len().to_string().as_bytes())?;
+    kestrel::core::harness::atomic_write(
+        &shard.done_file(&out),
+        b.statuses.len().to_string().as_bytes(),
+    )?;
     println!(
         "shard {}/{} finished in {:.1} s; merge with `kestrel report {}`",
         shard.index,

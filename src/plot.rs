@@ -86,7 +86,10 @@ fn draw<DB: DrawingBackend>(
         if c.points.len() > 1 {
             let mut band: Vec<(f64, f64)> = c.points.iter().map(|p| (p.0, p.3)).collect();
             band.extend(c.points.iter().rev().map(|p| (p.0, p.2)));
-            chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.15).filled())))?;
+            chart.draw_series(std::iter::once(Polygon::new(
+                band,
+                color.mix(0.15).filled(),
+            )))?;
         }
         chart
             .draw_series(LineSeries::new(
@@ -94,7 +97,9 @@ fn draw<DB: DrawingBackend>(
                 color.stroke_width(2),
             ))?
             .label(c.label.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+            });
     }
     chart
         .configure_series_labels()
@@ -126,6 +131,9 @@ mod tests {
         curves_svg(&path, "title", "step", "success", &curves).unwrap();
         let svg = std::fs::read_to_string(&path).unwrap();
         assert!(svg.contains("<svg") && svg.contains("alpha") && svg.contains("beta"));
-        assert!(svg.contains("<polygon") || svg.contains("<path"), "no band drawn");
+        assert!(
+            svg.contains("<polygon") || svg.contains("<path"),
+            "no band drawn"
+        );
     }
 }

@@ -119,7 +119,11 @@ impl Policy {
         match self {
             Policy::Value(a) => Ok(a.predict(obs)?),
             Policy::PgDiscrete(a) => Ok(a.predict(obs)?),
-            _ => Err(format!("a {} policy with box actions has no discrete action", self.family()).into()),
+            _ => Err(format!(
+                "a {} policy with box actions has no discrete action",
+                self.family()
+            )
+            .into()),
         }
     }
 

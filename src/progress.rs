@@ -13,7 +13,7 @@ use kestrel_core::{Callback, Control, EvalRecord};
 #[derive(Debug)]
 pub struct Progress {
     multi: Option<MultiProgress>,
-    total: usize,
+    total: AtomicUsize,
     done: AtomicUsize,
     quiet: bool,
     lock: Mutex<()>,
@@ -23,7 +23,11 @@ impl Progress {
     /// Bars if stdout is a terminal, else plain lines.
     pub fn new(total: usize) -> Self {
         if std::io::stdout().is_terminal() {
-            Self::with(Some(MultiProgress::with_draw_target(ProgressDrawTarget::stdout())), total, false)
+            Self::with(
+                Some(MultiProgress::with_draw_target(ProgressDrawTarget::stdout())),
+                total,
+                false,
+            )
         } else {
             Self::plain(total)
         }
@@ -42,11 +46,16 @@ impl Progress {
     fn with(multi: Option<MultiProgress>, total: usize, quiet: bool) -> Self {
         Self {
             multi,
-            total,
+            total: AtomicUsize::new(total),
             done: AtomicUsize::new(0),
             quiet,
             lock: Mutex::new(()),
         }
+    }
+
+    /// Sets the number of runs (when it is known only after the display was made).
+    pub fn set_total(&self, total: usize) {
+        self.total.store(total, Ordering::Relaxed);
     }
 
     /// Prints a line above the bars (or on its own without them).
@@ -132,7 +141,7 @@ impl JobProgress<'_> {
         let n = self.parent.done.fetch_add(1, Ordering::Relaxed) + 1;
         let line = format!(
             "[{n}/{}] {}: {outcome} ({:.1} s)",
-            self.parent.total,
+            self.parent.total.load(Ordering::Relaxed),
             self.label,
             self.start.elapsed().as_secs_f64()
         );
@@ -176,7 +185,11 @@ impl Callback for JobProgress<'_> {
 
     fn on_eval(&mut self, r: &EvalRecord) -> Control {
         self.last_eval = match r.success_rate {
-            Some(s) => format!("eval return {:.1}, success {:.0}%", r.mean_return, 100.0 * s),
+            Some(s) => format!(
+                "eval return {:.1}, success {:.0}%",
+                r.mean_return,
+                100.0 * s
+            ),
             None => format!("eval return {:.1}", r.mean_return),
         };
         if let Some(b) = &self.bar {

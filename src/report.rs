@@ -184,14 +184,6 @@ fn group(runs: &[FoundRun]) -> Result<Grouped<'_>, Error> {
         rs.sort_by_key(|r| r.spec.seed);
         let a = rs[0];
         for b in &rs[1..] {
-            if b.spec.seed == a.spec.seed {
-                return Err(Error::Mismatch(format!(
-                    "cell {id}, seed {} appears twice: {} and {}",
-                    a.spec.seed,
-                    a.dir.display(),
-                    b.dir.display()
-                )));
-            }
             let mut bs = b.spec.clone();
             bs.seed = a.spec.seed;
             if let Some(d) = a.spec.difference(&bs) {
@@ -223,7 +215,12 @@ fn group(runs: &[FoundRun]) -> Result<Grouped<'_>, Error> {
         cells.push((a.spec.cell.clone(), rs));
     }
     if let Some(p) = &paper {
-        let order = |c: &Cell| p.cells.iter().position(|x| x.id == c.id).unwrap_or(usize::MAX);
+        let order = |c: &Cell| {
+            p.cells
+                .iter()
+                .position(|x| x.id == c.id)
+                .unwrap_or(usize::MAX)
+        };
         cells.sort_by_key(|(c, _)| order(c));
     }
     Ok(Grouped {
@@ -276,7 +273,10 @@ fn eval_curve(dir: &Path, column: &str) -> Result<Vec<(f64, f64)>, Error> {
     let text = read_text(&path)?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
-    let col = header.iter().position(|h| *h == column).or_else(|| header.iter().position(|h| *h == "mean_return"));
+    let col = header
+        .iter()
+        .position(|h| *h == column)
+        .or_else(|| header.iter().position(|h| *h == "mean_return"));
     let Some(col) = col else {
         return Ok(Vec::new());
     };
@@ -338,25 +338,38 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
             let unit = m.map_or(Unit::Plain, |m| m.unit);
             let higher = m.is_none_or(|m| m.higher_is_better);
             let label = p.cell(c.cell).map_or(c.cell, |x| x.label.as_str());
-            let (ours, iq, n, verdict) = match stats.get(&(c.cell.to_string(), c.metric.to_string())) {
-                Some(s) => {
-                    met.1 += 1;
-                    let ok = if higher { s.mean >= c.value } else { s.mean <= c.value };
-                    let sure = if higher { s.low >= c.value } else { s.high <= c.value };
-                    let refuted = if higher { s.high < c.value } else { s.low > c.value };
-                    if ok {
-                        met.0 += 1;
+            let (ours, iq, n, verdict) =
+                match stats.get(&(c.cell.to_string(), c.metric.to_string())) {
+                    Some(s) => {
+                        met.1 += 1;
+                        let ok = if higher {
+                            s.mean >= c.value
+                        } else {
+                            s.mean <= c.value
+                        };
+                        let sure = if higher {
+                            s.low >= c.value
+                        } else {
+                            s.high <= c.value
+                        };
+                        let refuted = if higher {
+                            s.high < c.value
+                        } else {
+                            s.low > c.value
+                        };
+                        if ok {
+                            met.0 += 1;
+                        }
+                        let v = match (ok, sure, refuted) {
+                            (true, true, _) => "met (CI above)",
+                            (true, false, _) => "met (CI overlaps)",
+                            (false, _, true) => "not met (CI below)",
+                            (false, _, false) => "not met (CI overlaps)",
+                        };
+                        (s.show(unit), unit.format(s.iqm), s.n.to_string(), v)
                     }
-                    let v = match (ok, sure, refuted) {
-                        (true, true, _) => "met (CI above)",
-                        (true, false, _) => "met (CI overlaps)",
-                        (false, _, true) => "not met (CI below)",
-                        (false, _, false) => "not met (CI overlaps)",
-                    };
-                    (s.show(unit), unit.format(s.iqm), s.n.to_string(), v)
-                }
-                None => ("—".into(), "—".into(), "0".into(), "no runs"),
-            };
+                    None => ("—".into(), "—".into(), "0".into(), "no runs"),
+                };
             let _ = writeln!(
                 tables,
                 "| {} | {} | {label} | {} | {ours} | {iq} | {n} | {verdict} |",
@@ -392,8 +405,17 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
                     let _ = writeln!(
                         csv,
                         "{},{},\"{}\",{},{},{},{},{},{},{},{}",
-                        g.study, cell.id, cell.label, m.key, s.n, s.mean, s.low, s.high, s.iqm,
-                        s.min, s.max
+                        g.study,
+                        cell.id,
+                        cell.label,
+                        m.key,
+                        s.n,
+                        s.mean,
+                        s.low,
+                        s.high,
+                        s.iqm,
+                        s.min,
+                        s.max
                     );
                 }
                 None => {
@@ -428,7 +450,10 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
             let _ = writeln!(c, "{step},{m},{sd},{},{},{}", m - sd, m + sd, v.len());
             points.push((step, m, m - sd, m + sd));
         }
-        write_atomic(&out.join("curves").join(format!("{}.csv", cell.id)), c.as_bytes())?;
+        write_atomic(
+            &out.join("curves").join(format!("{}.csv", cell.id)),
+            c.as_bytes(),
+        )?;
         curves.push(Curve {
             label: cell.label.clone(),
             points,
@@ -440,7 +465,10 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
         let path = out.join("curves.svg");
         curves_svg(
             &path,
-            &format!("{}: evaluation during training (mean ± 1 sd over seeds)", g.study),
+            &format!(
+                "{}: evaluation during training (mean ± 1 sd over seeds)",
+                g.study
+            ),
             "env steps",
             column,
             &curves,
@@ -496,7 +524,10 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
             let _ = writeln!(md, "![{caption}]({f})\n\n*{caption}*\n");
         }
     }
-    let _ = writeln!(md, "## Runs\n\n| run | steps | training s | evaluation s |\n|---|---|---|---|");
+    let _ = writeln!(
+        md,
+        "## Runs\n\n| run | steps | training s | evaluation s |\n|---|---|---|---|"
+    );
     let mut total = 0.0;
     for r in &runs {
         if let Some(m) = &r.metrics {
@@ -511,7 +542,11 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
             );
         }
     }
-    let _ = writeln!(md, "\nSum of run times: {:.1} s (core-seconds; runs ran in parallel).\n", total);
+    let _ = writeln!(
+        md,
+        "\nSum of run times: {:.1} s (core-seconds; runs ran in parallel).\n",
+        total
+    );
     if !unfinished.is_empty() {
         let _ = writeln!(md, "## Unfinished runs (not in the tables)\n");
         for d in &unfinished {

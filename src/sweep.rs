@@ -140,7 +140,10 @@ impl Grid {
         let g: Grid = toml::from_str(&read_text(path)?).map_err(|e| Error::parse(path, e))?;
         let bad = |m: String| Error::parse(path, m);
         if g.name.is_empty() || g.name.contains(['/', '\\']) {
-            return Err(bad(format!("name `{}` must be non-empty without slashes", g.name)));
+            return Err(bad(format!(
+                "name `{}` must be non-empty without slashes",
+                g.name
+            )));
         }
         crate::registry::make_env(&g.env).map_err(|e| bad(e.to_string()))?;
         if crate::train::preset_names(&g.algo).is_empty() {
@@ -200,7 +203,13 @@ impl Grid {
                 };
                 let id: String = label
                     .chars()
-                    .map(|c| if c.is_ascii_alphanumeric() || c == '.' || c == '-' || c == '=' { c } else { '_' })
+                    .map(|c| {
+                        if c.is_ascii_alphanumeric() || c == '.' || c == '-' || c == '=' {
+                            c
+                        } else {
+                            '_'
+                        }
+                    })
                     .collect();
                 Cell {
                     id,
@@ -279,7 +288,9 @@ impl Spec {
 /// may run anywhere on the cluster).
 pub fn slurm_script(exe: &Path, spec: &str, args: &[String], shards: usize, out: &Path) -> String {
     let quote = |s: &str| {
-        if s.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,".contains(c)) {
+        if s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./=:,".contains(c))
+        {
             s.to_string()
         } else {
             format!("'{}'", s.replace('\'', "'\\''"))
@@ -287,8 +298,15 @@ pub fn slurm_script(exe: &Path, spec: &str, args: &[String], shards: usize, out:
     };
     let mut s = String::new();
     let _ = writeln!(s, "#!/bin/bash");
-    let _ = writeln!(s, "# Kestrel sweep `{spec}` as a Slurm job array of {shards} tasks.");
-    let _ = writeln!(s, "# Submit: sbatch THIS_FILE; merge: kestrel report {}", quote(&out.display().to_string()));
+    let _ = writeln!(
+        s,
+        "# Kestrel sweep `{spec}` as a Slurm job array of {shards} tasks."
+    );
+    let _ = writeln!(
+        s,
+        "# Submit: sbatch THIS_FILE; merge: kestrel report {}",
+        quote(&out.display().to_string())
+    );
     let _ = writeln!(s, "#SBATCH --job-name=kestrel-sweep");
     let _ = writeln!(s, "#SBATCH --array=0-{}", shards.saturating_sub(1));
     let _ = writeln!(s, "#SBATCH --ntasks=1");
@@ -349,7 +367,11 @@ mod tests {
         let jobs = g.jobs(Mode::Full, dir.path());
         assert_eq!(jobs.len(), 12);
         assert_eq!(jobs[0].spec.cell.preset, "cartpole");
-        std::fs::write(&path, "name = \"g\"\nenv = \"nope\"\nalgo = \"dqn\"\nsteps = 100\n").unwrap();
+        std::fs::write(
+            &path,
+            "name = \"g\"\nenv = \"nope\"\nalgo = \"dqn\"\nsteps = 100\n",
+        )
+        .unwrap();
         let e = Spec::parse(path.to_str().unwrap()).unwrap_err().to_string();
         assert!(e.contains("unknown env `nope`"), "{e}");
         let e = Spec::parse("nope").unwrap_err().to_string();

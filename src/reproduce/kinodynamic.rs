@@ -53,7 +53,12 @@ fn cell(id: &str, label: &str, env: &str, algo: &str) -> Cell {
         label: label.into(),
         env: env.into(),
         algo: algo.into(),
-        preset: if baseline { "none" } else { "kinodynamic-small" }.into(),
+        preset: if baseline {
+            "none"
+        } else {
+            "kinodynamic-small"
+        }
+        .into(),
         quick: train(QUICK_STEPS, 1000),
         full: train(FULL_STEPS, 5000),
         overrides: BTreeMap::new(),
@@ -353,7 +358,10 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     if let Some(p) = ctx.policy.as_deref()
         && !p.is_discrete()
     {
-        return Err(run_err(ctx.dir, "the kinodynamic benchmark needs a discrete policy"));
+        return Err(run_err(
+            ctx.dir,
+            "the kinodynamic benchmark needs a discrete policy",
+        ));
     }
     match dim {
         2 => evaluate_dim::<2>(ctx, scenario),
@@ -383,10 +391,16 @@ mod tests {
         let cfg = Scenario::S2.config::<3>().unwrap();
         let direct = run_discrete(&cfg, &BenchmarkSpec::new(200, 9), pd_policy(&cfg)).unwrap();
         assert_eq!(ev.metrics["success"], direct.success_rate());
-        let total: f64 = ["success", "violation_speed", "violation_bounds", "violation_obstacle", "timeout"]
-            .iter()
-            .map(|k| ev.metrics[*k])
-            .sum();
+        let total: f64 = [
+            "success",
+            "violation_speed",
+            "violation_bounds",
+            "violation_obstacle",
+            "timeout",
+        ]
+        .iter()
+        .map(|k| ev.metrics[*k])
+        .sum();
         assert!((total - 1.0).abs() < 1e-12, "outcomes sum to {total}");
         assert!(ev.metrics.contains_key("success_fixed_goal"));
         for (f, _) in &ev.figures {

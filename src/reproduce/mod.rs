@@ -401,6 +401,54 @@ pub fn auto_preset(algo: &str, env: &str) -> &'static str {
         .map_or("default", |t| t.2)
 }
 
+/// What [`reproduce`] did: the batch's outcome and each paper's report.
+#[derive(Debug)]
+pub struct Reproduction {
+    /// The runs' statuses, or the failures (the reports then cover the finished runs).
+    pub batch: Result<run::BatchSummary, Error>,
+    /// Each paper's report (or why it could not be written).
+    pub reports: Vec<(&'static str, Result<crate::report::ReportSummary, Error>)>,
+}
+
+/// Runs every cell × seed of the papers `ids` (`["all"]` for every paper) in `mode`,
+/// `jobs` at a time, into `out`, then writes each paper's report into
+/// `out/<paper>/report/`. This is `kestrel reproduce` and the examples' entry point.
+pub fn reproduce(
+    ids: &[&str],
+    mode: Mode,
+    sel: &run::Selection,
+    jobs: usize,
+    out: &Path,
+    progress: &crate::progress::Progress,
+) -> Result<Reproduction, Error> {
+    let papers: Vec<Paper> = if ids == ["all"] {
+        papers()
+    } else {
+        ids.iter().map(|id| paper(id)).collect::<Result<_, _>>()?
+    };
+    let mut all = Vec::new();
+    for p in &papers {
+        all.extend(run::paper_jobs(p, mode, sel, out)?);
+    }
+    progress.set_total(all.len());
+    progress.println(&format!(
+        "{} run(s) of {} ({}), {jobs} at a time, into {}",
+        all.len(),
+        papers.iter().map(|p| p.id).collect::<Vec<_>>().join(", "),
+        mode.name(),
+        out.display()
+    ));
+    let batch = run::run_jobs(&all, jobs, progress);
+    let reports = papers
+        .iter()
+        .map(|p| {
+            let dir = out.join(p.id);
+            (p.id, crate::report::report(std::slice::from_ref(&dir), &dir.join("report")))
+        })
+        .collect();
+    Ok(Reproduction { batch, reports })
+}
+
 /// The directory of one run of a reproduction: `OUT/<paper>/<cell>/seed-<seed>`.
 pub fn run_dir(out: &Path, paper: &str, cell: &str, seed: u64) -> PathBuf {
     out.join(paper).join(cell).join(format!("seed-{seed}"))
@@ -433,13 +481,22 @@ mod tests {
                         c.preset,
                         c.algo
                     );
-                    assert!(c.quick.steps > 0 && c.full.steps >= c.quick.steps, "{}", c.id);
+                    assert!(
+                        c.quick.steps > 0 && c.full.steps >= c.quick.steps,
+                        "{}",
+                        c.id
+                    );
                 }
                 assert!(c.quick.instances > 0 && c.full.instances >= c.quick.instances);
             }
             for claim in &p.claims {
                 assert!(p.cell(claim.cell).is_some(), "{}: {}", p.id, claim.cell);
-                assert!(p.metric(claim.metric).is_some(), "{}: {}", p.id, claim.metric);
+                assert!(
+                    p.metric(claim.metric).is_some(),
+                    "{}: {}",
+                    p.id,
+                    claim.metric
+                );
             }
             assert!(p.quick_seeds >= 1 && p.full_seeds >= p.quick_seeds);
         }
@@ -448,7 +505,10 @@ mod tests {
     #[test]
     fn unknown_papers_list_the_known_ones() {
         let e = paper("nope").unwrap_err().to_string();
-        assert!(e.contains("unknown paper `nope`") && e.contains("kinodynamic"), "{e}");
+        assert!(
+            e.contains("unknown paper `nope`") && e.contains("kinodynamic"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -466,7 +526,10 @@ mod tests {
             ..BudgetOverrides::default()
         };
         let r = o.apply(b);
-        assert_eq!((r.steps, r.eval_every, r.checkpoint_every), (1_000, 100, 500));
+        assert_eq!(
+            (r.steps, r.eval_every, r.checkpoint_every),
+            (1_000, 100, 500)
+        );
         assert_eq!(r.instances, 20);
         assert_eq!(BudgetOverrides::default().apply(b), b);
     }

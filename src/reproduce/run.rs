@@ -59,11 +59,13 @@ impl JobSpec {
         toml::from_str(&read_text(&path)?).map_err(|e| Error::parse(&path, e))
     }
 
-    /// The first field in which `self` and `other` differ, as `field: a vs b`.
+    /// The fields in which `self` and `other` differ, as `field: a vs b; ...`, or `None`.
     pub fn difference(&self, other: &Self) -> Option<String> {
         let a = toml::Table::try_from(self).ok()?;
         let b = toml::Table::try_from(other).ok()?;
-        diff_tables("", &a, &b)
+        let mut out = Vec::new();
+        diff_tables("", &a, &b, &mut out);
+        (!out.is_empty()).then(|| out.join("; "))
     }
 
     /// A one-line label (`kinodynamic s2-3d seed 100`).
@@ -72,7 +74,7 @@ impl JobSpec {
     }
 }
 
-fn diff_tables(prefix: &str, a: &toml::Table, b: &toml::Table) -> Option<String> {
+fn diff_tables(prefix: &str, a: &toml::Table, b: &toml::Table, out: &mut Vec<String>) {
     let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
     keys.sort();
     keys.dedup();
@@ -84,18 +86,16 @@ fn diff_tables(prefix: &str, a: &toml::Table, b: &toml::Table) -> Option<String>
         };
         match (a.get(k), b.get(k)) {
             (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => {
-                if let Some(d) = diff_tables(&path, x, y) {
-                    return Some(d);
-                }
+                diff_tables(&path, x, y, out);
             }
             (x, y) if x != y => {
-                let show = |v: Option<&toml::Value>| v.map_or("(absent)".into(), ToString::to_string);
-                return Some(format!("{path}: {} vs {}", show(x), show(y)));
+                let show =
+                    |v: Option<&toml::Value>| v.map_or("(absent)".into(), ToString::to_string);
+                out.push(format!("{path}: {} vs {}", show(x), show(y)));
             }
             _ => {}
         }
     }
-    None
 }
 
 /// `metrics.json`: a finished run's evaluation.
@@ -214,20 +214,20 @@ fn evaluator(study: &str) -> Result<fn(&mut EvalContext<'_>) -> Result<Evaluatio
 
 /// The evaluation of a grid sweep: greedy episodes on the cell's env, every `Info` key.
 fn grid_evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
-    let policy = ctx
-        .policy
-        .as_deref_mut()
-        .ok_or_else(|| Error::Invalid(format!("grid cell {} has no trained policy", ctx.cell.id)))?;
+    let policy = ctx.policy.as_deref_mut().ok_or_else(|| {
+        Error::Invalid(format!("grid cell {} has no trained policy", ctx.cell.id))
+    })?;
     let opts = crate::eval::EvalOptions {
         episodes: ctx.instances,
         seed: ctx.seed,
     };
-    let episodes = crate::eval::evaluate_policy(policy, &ctx.cell.env, &opts).map_err(|source| {
-        Error::Run {
-            dir: ctx.dir.to_path_buf(),
-            source,
-        }
-    })?;
+    let episodes =
+        crate::eval::evaluate_policy(policy, &ctx.cell.env, &opts).map_err(|source| {
+            Error::Run {
+                dir: ctx.dir.to_path_buf(),
+                source,
+            }
+        })?;
     let summary = crate::eval::EvalSummary {
         env: ctx.cell.env.clone(),
         algo: ctx.cell.algo.clone(),
@@ -273,7 +273,9 @@ fn override_config(job: &Job) -> Result<Option<PathBuf>, Error> {
         source: e,
     };
     let TrainOutcome::Config(text) = crate::train::run(&req).map_err(run)? else {
-        return Err(Error::Invalid("print_config did not return a config".into()));
+        return Err(Error::Invalid(
+            "print_config did not return a config".into(),
+        ));
     };
     let mut table: toml::Table = toml::from_str(&text).map_err(|e| run(Box::new(e)))?;
     for (key, value) in &cell.overrides {
@@ -486,4 +488,38 @@ fn headline(e: &Evaluation) -> String {
         }
     }
     parts.join(", ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dotted_keys_replace_existing_fields_of_the_same_type() {
+        let mut t: toml::Table =
+            toml::from_str("lr = 0.001\nbatch = 64\n[net]\nhidden = [64, 64]\n").unwrap();
+        set_dotted(&mut t, "lr", toml::Value::Integer(1)).unwrap();
+        assert_eq!(t["lr"], toml::Value::Float(1.0));
+        set_dotted(&mut t, "net.hidden", toml::Value::try_from(vec![8, 8]).unwrap()).unwrap();
+        assert_eq!(t["net"]["hidden"], toml::Value::try_from(vec![8, 8]).unwrap());
+        let e = set_dotted(&mut t, "nope", toml::Value::Integer(1)).unwrap_err();
+        assert!(e.contains("unknown config field `nope`") && e.contains("batch"), "{e}");
+        let e = set_dotted(&mut t, "net.depth", toml::Value::Integer(1)).unwrap_err();
+        assert!(e.contains("net.depth"), "{e}");
+        let e = set_dotted(&mut t, "batch", toml::Value::String("x".into())).unwrap_err();
+        assert!(e.contains("is a integer"), "{e}");
+    }
+
+    #[test]
+    fn job_specs_name_every_difference() {
+        let p = paper("kinodynamic").unwrap();
+        let jobs = paper_jobs(&p, Mode::Quick, &Selection::default(), Path::new("o")).unwrap();
+        let a = jobs[0].spec.clone();
+        assert_eq!(a.difference(&a), None);
+        let mut b = a.clone();
+        b.budget.steps += 1;
+        b.mode = Mode::Full;
+        let d = a.difference(&b).unwrap();
+        assert!(d.contains("budget.steps") && d.contains("mode"), "{d}");
+    }
 }

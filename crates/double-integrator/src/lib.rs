@@ -114,8 +114,8 @@ pub use env::{
 pub use error::DiError;
 pub use geometry::{Aabb, Obstacle, Sphere};
 pub use registry::{
-    CONTINUOUS_ENV_NAMES, DISCRETE_ENV_NAMES, ENV_DESCRIPTIONS, EnvName, agent_config, make_continuous,
-    make_discrete,
+    CONTINUOUS_ENV_NAMES, DISCRETE_ENV_NAMES, ENV_DESCRIPTIONS, EnvName, agent_config,
+    make_continuous, make_discrete,
 };
 pub use scenario::{GoalSpec, KinoConfig, Scenario, StartSpec};
 pub use world::{Violation, World};

@@ -164,12 +164,16 @@ pub fn make_discrete(name: &str) -> Result<DynDiscreteEnv, DiError> {
             dim: 2,
             scenario,
             continuous: false,
-        }) => Ok(Box::new(KinoEnv::<2, Discrete>::new(agent_config(scenario)?)?)),
+        }) => Ok(Box::new(KinoEnv::<2, Discrete>::new(agent_config(
+            scenario,
+        )?)?)),
         Some(EnvName {
             dim: 3,
             scenario,
             continuous: false,
-        }) => Ok(Box::new(KinoEnv::<3, Discrete>::new(agent_config(scenario)?)?)),
+        }) => Ok(Box::new(KinoEnv::<3, Discrete>::new(agent_config(
+            scenario,
+        )?)?)),
         _ => Err(unknown(name, &DISCRETE_ENV_NAMES)),
     }
 }
@@ -181,12 +185,16 @@ pub fn make_continuous(name: &str) -> Result<DynContinuousEnv, DiError> {
             dim: 2,
             scenario,
             continuous: true,
-        }) => Ok(Box::new(KinoEnv::<2, Continuous>::new(agent_config(scenario)?)?)),
+        }) => Ok(Box::new(KinoEnv::<2, Continuous>::new(agent_config(
+            scenario,
+        )?)?)),
         Some(EnvName {
             dim: 3,
             scenario,
             continuous: true,
-        }) => Ok(Box::new(KinoEnv::<3, Continuous>::new(agent_config(scenario)?)?)),
+        }) => Ok(Box::new(KinoEnv::<3, Continuous>::new(agent_config(
+            scenario,
+        )?)?)),
         _ => Err(unknown(name, &CONTINUOUS_ENV_NAMES)),
     }
 }

@@ -255,7 +255,7 @@ impl DqnConfig {
     /// | updates | 16 steps of batch 64 every 64 env steps | ours (paper: every 1024) |
     /// | target | hard copy every 1000 env steps | ours |
     /// | β annealing | 0.4 → 1 over the run's 75 000 batches | ours |
-    /// | buffer, learning starts | 100 000, 1024 | ours |
+    /// | buffer, learning starts | 300 000 (the whole run), 1024 | ours |
     ///
     /// Why (each number: mean success over training seeds 0–1 or 0–4, 500 instances):
     ///
@@ -283,6 +283,14 @@ impl DqnConfig {
     ///   84.2% with PER at 60k.
     /// - **ε over 50%.** At 300k steps (64-64, 5 seeds), over 90% gave 89.6%, over 50%
     ///   92.3% and over 30% 87.5%.
+    /// - **A buffer that holds the whole run.** With 100 000 transitions the evaluation
+    ///   success peaked near 150k–180k steps and then fell (one run from 100% to 10% at
+    ///   300k): once ε is at its floor the speed-limit and wall violations stop being
+    ///   visited, their transitions leave the buffer, and the cliffs are forgotten. On
+    ///   held-out seeds 200–202 (500 greedy episodes each, `kestrel sweep` over
+    ///   `buffer_size` × ε fraction), 300 000 gave 93.2% [91.8, 94.6] against 79.7%
+    ///   [60.0, 91.6] for 100 000 (ε over 50%); ε over 90% gave 87.9% and 83.3%. The
+    ///   seed-0–4 numbers above were measured with the 100 000 buffer.
     /// - Not better at 300k (5 seeds): 3-step returns 85.2%, Double DQN 91.3%, lr 2.5e-4
     ///   89.2%, Polyak τ = 0.01 91.6%, batch 128 with 8 gradient steps 90.1%, a 300k
     ///   buffer 89.0%; 400k steps gave 84.4% (3 seeds: the final policy fluctuates). These
@@ -293,6 +301,7 @@ impl DqnConfig {
                 hidden: vec![128, 128],
                 ..QNetConfig::default()
             },
+            buffer_size: KINODYNAMIC_SMALL_STEPS as usize,
             train_freq: 64,
             gradient_steps: 16,
             target_update: TargetUpdate::Hard { every: 1_000 },

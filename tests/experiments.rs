@@ -1,0 +1,398 @@
+//! The experiment layer end to end, through the `kestrel` binary, on tiny budgets:
+//! `reproduce` writes every cell of the paper, reruns skip finished runs, a SIGKILLed
+//! reproduce finishes on rerun with the weights of an uninterrupted one, `report` over
+//! shards equals a local run, `eval` works on a run of every algorithm family, and bad
+//! input gets errors that name the problem.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use kestrel::reproduce::paper;
+
+fn kestrel() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_kestrel"))
+}
+
+fn run(args: &[&str]) -> Output {
+    let out = kestrel().args(args).output().expect("run kestrel");
+    assert!(
+        out.status.success(),
+        "kestrel {args:?} failed:\nstdout:\n{}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn fails(args: &[&str]) -> String {
+    let out = kestrel().args(args).output().expect("run kestrel");
+    assert!(!out.status.success(), "kestrel {args:?} should fail");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn text(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Arguments of a tiny quick reproduction.
+const TINY: [&str; 8] = [
+    "--quick",
+    "--seeds",
+    "1",
+    "--steps",
+    "2000",
+    "--instances",
+    "20",
+    "--jobs=2",
+];
+
+#[test]
+fn quick_reproduce_reports_every_cell_and_a_rerun_skips_finished_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let mut args = vec!["reproduce", "kinodynamic", "--out", out.to_str().unwrap()];
+    args.extend(TINY);
+    run(&args);
+    let report = out.join("kinodynamic/report");
+    let tables = text(&report.join("tables.md"));
+    let p = paper("kinodynamic").unwrap();
+    for c in &p.cells {
+        assert!(
+            tables.contains(&format!("| {} |", c.label)),
+            "{} missing:\n{tables}",
+            c.label
+        );
+    }
+    for claim in &p.claims {
+        assert!(tables.contains(claim.what), "{} missing", claim.what);
+    }
+    assert!(text(&report.join("report.md")).contains("![learning curves](curves.svg)"));
+    assert!(report.join("curves.svg").is_file());
+    assert!(report.join("figures").read_dir().unwrap().count() >= p.cells.len());
+    let metrics = text(&out.join("kinodynamic/s2-3d/seed-100/metrics.json"));
+
+    let again = run(&args);
+    let stdout = String::from_utf8_lossy(&again.stdout);
+    let skipped = stdout.matches("already finished, skipped").count();
+    assert_eq!(skipped, p.cells.len(), "{stdout}");
+    assert_eq!(
+        text(&out.join("kinodynamic/s2-3d/seed-100/metrics.json")),
+        metrics
+    );
+    assert_eq!(text(&report.join("tables.md")), tables);
+}
+
+/// The network weights (every tensor) of a run's final checkpoint.
+fn weights(run: &Path) -> Vec<(String, Vec<f32>)> {
+    let ck = kestrel::nn::Checkpoint::load(run.join("checkpoint/agent.safetensors")).unwrap();
+    let mut names: Vec<String> = ck.names().map(str::to_string).collect();
+    names.sort();
+    names
+        .into_iter()
+        .map(|n| {
+            let t = ck.tensor(&n).unwrap().data().to_vec();
+            (n, t)
+        })
+        .collect()
+}
+
+#[test]
+fn a_sigkilled_reproduce_finishes_on_rerun_with_the_uninterrupted_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "reproduce",
+            "kinodynamic",
+            "--quick",
+            "--cell",
+            "s2-3d",
+            "--seeds",
+            "1",
+            "--steps",
+            "60000",
+            "--checkpoint-every",
+            "2000",
+            "--instances",
+            "20",
+            "--jobs",
+            "1",
+            "--out",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([out.display().to_string()])
+        .collect()
+    };
+    let full = dir.path().join("full");
+    run(&args(&full).iter().map(String::as_str).collect::<Vec<_>>());
+
+    let cut = dir.path().join("cut");
+    let run_dir = cut.join("kinodynamic/s2-3d/seed-100");
+    let mut child = kestrel()
+        .args(args(&cut))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    // Kill once the run has written its second checkpoint (mid-training).
+    let progress = run_dir.join("progress.csv");
+    loop {
+        let ck = run_dir.join("checkpoint/agent.safetensors");
+        let rows = std::fs::read_to_string(&progress).map_or(0, |t| t.lines().count());
+        if ck.is_file() && rows > 60 {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "no checkpoint appeared"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap(); // SIGKILL on Unix
+    child.wait().unwrap();
+    assert!(
+        !run_dir.join("metrics.json").exists(),
+        "the run finished before it was killed; raise --steps"
+    );
+    let rerun = run(&args(&cut).iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(String::from_utf8_lossy(&rerun.stdout).contains("resumed and finished"));
+    assert_eq!(
+        weights(&run_dir),
+        weights(&full.join("kinodynamic/s2-3d/seed-100"))
+    );
+    let m = |d: &Path| {
+        let j: serde_json::Value = serde_json::from_str(&text(&d.join("metrics.json"))).unwrap();
+        j["metrics"].clone()
+    };
+    assert_eq!(m(&run_dir), m(&full.join("kinodynamic/s2-3d/seed-100")));
+}
+
+#[test]
+fn report_over_shards_equals_a_local_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let local = dir.path().join("local");
+    let sel = ["--cell", "s1-", "--cell", "s4-2d", "--seeds", "2"];
+    let mut args = vec!["reproduce", "kinodynamic", "--out", local.to_str().unwrap()];
+    args.extend(TINY);
+    args.extend(sel);
+    run(&args);
+    let shards = dir.path().join("shards");
+    for i in 0..3 {
+        let shard = format!("{i}/3");
+        let mut a = vec![
+            "sweep",
+            "kinodynamic",
+            "--shard",
+            &shard,
+            "--out",
+            shards.to_str().unwrap(),
+        ];
+        a.extend(TINY);
+        a.extend(sel);
+        run(&a);
+        assert!(shards.join(format!(".shard-{i}-of-3.done")).is_file());
+    }
+    let merged = dir.path().join("merged");
+    run(&[
+        "report",
+        shards.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    for f in ["tables.md", "summary.csv"] {
+        assert_eq!(
+            text(&merged.join(f)),
+            text(&local.join("kinodynamic/report").join(f)),
+            "{f}"
+        );
+    }
+    // The emitted job script runs every shard with the same selection.
+    let script = run(&[
+        "sweep",
+        "kinodynamic",
+        "--shards",
+        "3",
+        "--emit",
+        "slurm",
+        "--seeds",
+        "2",
+        "--out",
+        shards.to_str().unwrap(),
+    ]);
+    let script = String::from_utf8_lossy(&script.stdout);
+    assert!(
+        script.contains("#SBATCH --array=0-2") && script.contains("--seeds 2"),
+        "{script}"
+    );
+
+    // Mixing budgets or studies is refused, naming the difference.
+    let other = dir.path().join("other");
+    let mut a = vec!["reproduce", "kinodynamic", "--out", other.to_str().unwrap()];
+    a.extend(TINY);
+    a.extend(["--cell", "s1-3d", "--seeds", "2"]);
+    let at = a.iter().position(|x| *x == "2000").unwrap();
+    a[at] = "3000";
+    run(&a);
+    let e = fails(&["report", local.to_str().unwrap(), other.to_str().unwrap()]);
+    assert!(
+        e.contains("different configs") && e.contains("budget.steps"),
+        "{e}"
+    );
+    // A rerun into a directory of another budget is refused too.
+    let e = fails(
+        &a.iter()
+            .map(|s| if *s == "3000" { "4000" } else { s })
+            .collect::<Vec<_>>(),
+    );
+    assert!(
+        e.contains("holds another run") && e.contains("budget.steps"),
+        "{e}"
+    );
+}
+
+fn train(dir: &Path, name: &str, env: &str, algo: &str, preset: &str) -> PathBuf {
+    let run_dir = dir.join(name);
+    run(&[
+        "train",
+        "--env",
+        env,
+        "--algo",
+        algo,
+        "--preset",
+        preset,
+        "--steps",
+        "800",
+        "--eval-every",
+        "0",
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+    ]);
+    run_dir
+}
+
+#[test]
+fn eval_works_on_a_run_of_every_family_and_is_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, env, algo, preset) in [
+        ("dqn", "cartpole", "dqn", "cartpole"),
+        ("td3", "pendulum", "td3", "fast"),
+        ("sac", "pendulum", "sac", "fast"),
+        ("ppo-d", "cartpole", "ppo", "cartpole"),
+        ("trpo-c", "pendulum", "trpo", "default"),
+        ("dqn-di", "di-s2", "dqn", "kinodynamic-small"),
+    ] {
+        let run_dir = train(dir.path(), name, env, algo, preset);
+        let csv = dir.path().join(format!("{name}.csv"));
+        let args = [
+            "eval",
+            run_dir.to_str().unwrap(),
+            "--episodes",
+            "3",
+            "--seed",
+            "7",
+            "--csv",
+            csv.to_str().unwrap(),
+        ];
+        let out = run(&args);
+        let table = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            table.contains("| return |") && table.contains("| length |"),
+            "{name}: {table}"
+        );
+        let first = text(&csv);
+        assert_eq!(first.lines().count(), 4, "{name}: {first}");
+        if env == "di-s2" {
+            assert!(
+                table.contains("| success |") && table.contains("| violation |"),
+                "{table}"
+            );
+        }
+        run(&args);
+        assert_eq!(text(&csv), first, "{name}: eval is not deterministic");
+    }
+    let e = fails(&["eval", dir.path().to_str().unwrap()]);
+    assert!(e.contains("run.toml"), "{e}");
+}
+
+#[test]
+fn unknown_names_list_the_valid_ones() {
+    let e = fails(&["reproduce", "nope"]);
+    assert!(
+        e.contains("unknown paper `nope`") && e.contains("kinodynamic"),
+        "{e}"
+    );
+    let e = fails(&[
+        "reproduce",
+        "kinodynamic",
+        "--cell",
+        "zz",
+        "--out",
+        "/nonexistent/x",
+    ]);
+    assert!(
+        e.contains("unknown cell `zz`") && e.contains("s2-3d"),
+        "{e}"
+    );
+    let e = fails(&["train", "--env", "nope", "--algo", "dqn", "--steps", "10"]);
+    assert!(
+        e.contains("unknown env `nope`") && e.contains("cartpole"),
+        "{e}"
+    );
+    let e = fails(&[
+        "train", "--env", "cartpole", "--algo", "a2c", "--steps", "10",
+    ]);
+    assert!(
+        e.contains("unknown algorithm `a2c`") && e.contains("dqn"),
+        "{e}"
+    );
+    let e = fails(&["sweep", "kinodynamic", "--shard", "3/3"]);
+    assert!(e.contains("shard `3/3`"), "{e}");
+}
+
+#[test]
+fn a_grid_sweep_runs_and_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = dir.path().join("grid.toml");
+    std::fs::write(
+        &grid,
+        "name = \"lr\"\nenv = \"cartpole\"\nalgo = \"dqn\"\npreset = \"cartpole\"\n\
+         steps = 600\nepisodes = 3\nseeds = 2\n[grid]\nlr = [0.001, 0.0001]\n",
+    )
+    .unwrap();
+    let out = dir.path().join("o");
+    run(&[
+        "sweep",
+        grid.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        "2",
+    ]);
+    let cfg = text(&out.join("lr/lr=0.0001/seed-1/sweep-config.toml"));
+    assert!(cfg.contains("lr = 0.0001"), "{cfg}");
+    run(&[
+        "report",
+        out.to_str().unwrap(),
+        "--out",
+        dir.path().join("r").to_str().unwrap(),
+    ]);
+    let tables = text(&dir.path().join("r/tables.md"));
+    assert!(
+        tables.contains("| lr=0.001 | 2 |") && tables.contains("| lr=0.0001 | 2 |"),
+        "{tables}"
+    );
+    std::fs::write(
+        &grid,
+        "name = \"bad\"\nenv = \"cartpole\"\nalgo = \"dqn\"\nsteps = 600\n[grid]\nnope = [1]\n",
+    )
+    .unwrap();
+    let e = fails(&[
+        "sweep",
+        grid.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(e.contains("unknown config field `nope`"), "{e}");
+}
