@@ -52,7 +52,7 @@ fi
 W=$(mktemp -d "${TMPDIR:-/tmp}/kestrel-slurm-smoke.XXXXXX")
 SHARDS_DIR=$W/shards
 MERGED_REPORT=$W/merged
-LOCAL_REPORT=$W/local/report
+LOCAL_REPORT=$W/local/$EXPERIMENT/report
 COMPARED_FILES=(tables.md summary.csv)
 # Each array task I (0-based, = SLURM_ARRAY_TASK_ID) must leave this file in SHARDS_DIR.
 done_file() { printf '%s/.shard-%d-of-%d.done' "$SHARDS_DIR" "$1" "$SHARDS"; }

@@ -166,7 +166,7 @@ struct RunArgs {
     /// Output directory (default: runs/<date>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Only the cells whose id contains this (repeatable).
+    /// Only the cells whose id starts with this (repeatable): `s2-3d`, `s1-`, `pd-`.
     #[arg(long = "cell")]
     cells: Vec<String>,
     /// Override the env steps of every trained run (smoke runs).
@@ -450,7 +450,14 @@ fn reproduce(which: &str, run: &RunArgs) -> CliResult {
     let out = run.out();
     let ids = [which];
     let progress = Progress::new(0);
-    let r = kestrel::reproduce::reproduce(&ids, run.mode(), &run.selection(), run.jobs(), &out, &progress)?;
+    let r = kestrel::reproduce::reproduce(
+        &ids,
+        run.mode(),
+        &run.selection(),
+        run.jobs(),
+        &out,
+        &progress,
+    )?;
     if let Ok(b) = &r.batch {
         println!("all runs finished in {:.1} s", b.seconds);
     }
@@ -458,7 +465,10 @@ fn reproduce(which: &str, run: &RunArgs) -> CliResult {
     for (id, rep) in &r.reports {
         match rep {
             Ok(rep) => {
-                print!("\n{}", std::fs::read_to_string(&rep.tables).unwrap_or_default());
+                print!(
+                    "\n{}",
+                    std::fs::read_to_string(&rep.tables).unwrap_or_default()
+                );
                 println!(
                     "{id}: {} of {} of the paper's numbers met; report: {}",
                     rep.claims_met.0,

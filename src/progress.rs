@@ -63,14 +63,11 @@ impl Progress {
         if self.quiet {
             return;
         }
-        match &self.multi {
-            Some(m) => {
-                let _ = m.println(line);
-            }
-            None => {
-                let _guard = self.lock.lock();
-                println!("{line}");
-            }
+        if let Some(m) = &self.multi {
+            let _ = m.println(line);
+        } else {
+            let _guard = self.lock.lock();
+            println!("{line}");
         }
     }
 
@@ -157,7 +154,7 @@ impl JobProgress<'_> {
 
 impl Callback for JobProgress<'_> {
     fn on_step(&mut self, step: u64) -> Control {
-        if step % 500 != 0 {
+        if !step.is_multiple_of(500) {
             return Control::Continue;
         }
         if self.first.is_none() {

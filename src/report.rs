@@ -544,8 +544,7 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
     }
     let _ = writeln!(
         md,
-        "\nSum of run times: {:.1} s (core-seconds; runs ran in parallel).\n",
-        total
+        "\nSum of run times: {total:.1} s (core-seconds; runs ran in parallel).\n"
     );
     if !unfinished.is_empty() {
         let _ = writeln!(md, "## Unfinished runs (not in the tables)\n");

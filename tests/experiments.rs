@@ -36,10 +36,8 @@ fn text(p: &Path) -> String {
 }
 
 /// Arguments of a tiny quick reproduction.
-const TINY: [&str; 8] = [
+const TINY: [&str; 6] = [
     "--quick",
-    "--seeds",
-    "1",
     "--steps",
     "2000",
     "--instances",
@@ -53,6 +51,7 @@ fn quick_reproduce_reports_every_cell_and_a_rerun_skips_finished_runs() {
     let out = dir.path().join("o");
     let mut args = vec!["reproduce", "kinodynamic", "--out", out.to_str().unwrap()];
     args.extend(TINY);
+    args.extend(["--seeds", "1"]);
     run(&args);
     let report = out.join("kinodynamic/report");
     let tables = text(&report.join("tables.md"));
@@ -120,7 +119,7 @@ fn a_sigkilled_reproduce_finishes_on_rerun_with_the_uninterrupted_weights() {
             "--out",
         ]
         .iter()
-        .map(|s| s.to_string())
+        .map(ToString::to_string)
         .chain([out.display().to_string()])
         .collect()
     };

@@ -16,6 +16,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use kestrel_di::world::Violation;
 use kestrel_di::{
     BenchmarkReport, BenchmarkSpec, GoalSpec, KinoConfig, Outcome, Scenario, SuccessMapOptions,
     agent_config, pd_action, run_discrete,
@@ -195,7 +196,6 @@ fn outcome_metrics<const D: usize>(r: &BenchmarkReport<D>, m: &mut BTreeMap<Stri
     let count = |f: &dyn Fn(&Outcome) -> bool| {
         r.instances.iter().filter(|i| f(&i.outcome)).count() as f64 / n
     };
-    use kestrel_di::world::Violation;
     m.insert("success".into(), r.success_rate());
     m.insert(
         "violation_speed".into(),
@@ -252,32 +252,29 @@ fn bench<const D: usize>(
     if let Some(g) = goal.clone() {
         spec = spec.with_goal(g);
     }
-    match ctx.policy.as_deref_mut() {
-        Some(policy) => {
-            // The agent's view: the registered env's config (normalized, relative).
-            let cfg = agent_config::<D>(scenario).map_err(|e| run_err(dir, e))?;
-            let mut failure: Option<BoxError> = None;
-            let report = run_discrete(&cfg, &spec, |obs| match policy.discrete(obs) {
-                Ok(a) => a,
-                Err(e) => {
-                    failure.get_or_insert(e);
-                    0
-                }
-            })
-            .map_err(|e| run_err(dir, e))?;
-            match failure {
-                Some(e) => Err(run_err(dir, e)),
-                None => Ok(report),
+    if let Some(policy) = ctx.policy.as_deref_mut() {
+        // The agent's view: the registered env's config (normalized, relative).
+        let cfg = agent_config::<D>(scenario).map_err(|e| run_err(dir, e))?;
+        let mut failure: Option<BoxError> = None;
+        let report = run_discrete(&cfg, &spec, |obs| match policy.discrete(obs) {
+            Ok(a) => a,
+            Err(e) => {
+                failure.get_or_insert(e);
+                0
             }
+        })
+        .map_err(|e| run_err(dir, e))?;
+        match failure {
+            Some(e) => Err(run_err(dir, e)),
+            None => Ok(report),
         }
-        None => {
-            let mut cfg = scenario.config::<D>().map_err(|e| run_err(dir, e))?;
-            if let Some(g) = goal {
-                // The decoder reads the goal from the observation only for random goals.
-                cfg.goal = g;
-            }
-            run_discrete(&cfg, &spec, pd_policy(&cfg)).map_err(|e| run_err(dir, e))
+    } else {
+        let mut cfg = scenario.config::<D>().map_err(|e| run_err(dir, e))?;
+        if let Some(g) = goal {
+            // The decoder reads the goal from the observation only for random goals.
+            cfg.goal = g;
         }
+        run_discrete(&cfg, &spec, pd_policy(&cfg)).map_err(|e| run_err(dir, e))
     }
 }
 

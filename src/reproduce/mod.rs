@@ -443,7 +443,10 @@ pub fn reproduce(
         .iter()
         .map(|p| {
             let dir = out.join(p.id);
-            (p.id, crate::report::report(std::slice::from_ref(&dir), &dir.join("report")))
+            (
+                p.id,
+                crate::report::report(std::slice::from_ref(&dir), &dir.join("report")),
+            )
         })
         .collect();
     Ok(Reproduction { batch, reports })

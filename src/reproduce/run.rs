@@ -134,7 +134,7 @@ pub struct Job {
 pub struct Selection {
     /// Seeds per cell (default: the paper's for the mode).
     pub seeds: Option<usize>,
-    /// Only the cells whose id contains one of these (default: all).
+    /// Only the cells whose id starts with one of these (default: all).
     pub cells: Vec<String>,
     /// Budget overrides.
     pub overrides: BudgetOverrides,
@@ -154,7 +154,7 @@ pub fn paper_jobs(
     let cells: Vec<&Cell> = paper
         .cells
         .iter()
-        .filter(|c| sel.cells.is_empty() || sel.cells.iter().any(|f| c.id.contains(f.as_str())))
+        .filter(|c| sel.cells.is_empty() || sel.cells.iter().any(|f| c.id.starts_with(f.as_str())))
         .collect();
     if cells.is_empty() {
         return Err(Error::UnknownName {
@@ -500,10 +500,21 @@ mod tests {
             toml::from_str("lr = 0.001\nbatch = 64\n[net]\nhidden = [64, 64]\n").unwrap();
         set_dotted(&mut t, "lr", toml::Value::Integer(1)).unwrap();
         assert_eq!(t["lr"], toml::Value::Float(1.0));
-        set_dotted(&mut t, "net.hidden", toml::Value::try_from(vec![8, 8]).unwrap()).unwrap();
-        assert_eq!(t["net"]["hidden"], toml::Value::try_from(vec![8, 8]).unwrap());
+        set_dotted(
+            &mut t,
+            "net.hidden",
+            toml::Value::try_from(vec![8, 8]).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(
+            t["net"]["hidden"],
+            toml::Value::try_from(vec![8, 8]).unwrap()
+        );
         let e = set_dotted(&mut t, "nope", toml::Value::Integer(1)).unwrap_err();
-        assert!(e.contains("unknown config field `nope`") && e.contains("batch"), "{e}");
+        assert!(
+            e.contains("unknown config field `nope`") && e.contains("batch"),
+            "{e}"
+        );
         let e = set_dotted(&mut t, "net.depth", toml::Value::Integer(1)).unwrap_err();
         assert!(e.contains("net.depth"), "{e}");
         let e = set_dotted(&mut t, "batch", toml::Value::String("x".into())).unwrap_err();
