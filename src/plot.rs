@@ -1,6 +1,10 @@
-//! Figures for reports, drawn with plotters: learning curves as a mean line with a band.
+//! Figures for reports, drawn with plotters, each as SVG and as PNG: learning curves as a
+//! mean line with a band, and success maps (start points coloured by outcome).
+//!
+//! PNGs draw their text with DejaVu Sans, embedded in the binary (license in
+//! `assets/fonts/LICENSE-DejaVu.txt`), so they look the same on a machine without fonts.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
@@ -30,21 +34,160 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::parse(path, format!("drawing the figure failed: {e}"))
 }
 
-/// Draws `curves` into an SVG file at `path`: each mean as a line, its band shaded.
-pub fn curves_svg(
+/// The font of bitmap figures (DejaVu Sans, embedded so that PNGs need no system fonts;
+/// license in `assets/fonts/LICENSE-DejaVu.txt`).
+static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // Registration fails only for bytes that are not a font, which the tests rule out.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// Encodes an RGB buffer as PNG.
+fn encode_png(path: &Path, rgb: &[u8], (w, h): (u32, u32)) -> Result<Vec<u8>, Error> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc.write_header().map_err(|e| plot_err(path, e))?;
+        writer
+            .write_image_data(rgb)
+            .map_err(|e| plot_err(path, e))?;
+    }
+    Ok(out)
+}
+
+/// Renders with `draw` into a bitmap of `size` and writes it to `path` as PNG.
+fn write_png(
     path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>) -> Result<(), String>,
+) -> Result<(), Error> {
+    register_font();
+    let mut rgb = vec![255u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        draw(&root).map_err(|e| plot_err(path, e))?;
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    crate::error::write_atomic(path, &encode_png(path, &rgb, size)?)
+}
+
+/// Renders with `draw` into an SVG of `size` and writes it to `path`.
+fn write_svg(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, plotters::coord::Shift>) -> Result<(), String>,
+) -> Result<(), Error> {
+    // The SVG backend measures text with the registered font too.
+    register_font();
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        draw(&root).map_err(|e| plot_err(path, e))?;
+        root.present().map_err(|e| plot_err(path, e))?;
+    }
+    crate::error::write_atomic(path, svg.as_bytes())
+}
+
+/// Draws `curves` into `<stem>.svg` and `<stem>.png`: each mean as a line, its band
+/// shaded. Returns the two file names.
+pub fn curves(
+    stem: &Path,
     title: &str,
     x_label: &str,
     y_label: &str,
     curves: &[Curve],
-) -> Result<(), Error> {
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (900, 540)).into_drawing_area();
-        draw(&root, title, x_label, y_label, curves).map_err(|e| plot_err(path, e))?;
-        root.present().map_err(|e| plot_err(path, e))?;
+) -> Result<[PathBuf; 2], Error> {
+    const SIZE: (u32, u32) = (900, 540);
+    let svg = stem.with_extension("svg");
+    let png = stem.with_extension("png");
+    write_svg(&svg, SIZE, |root| {
+        draw(root, title, x_label, y_label, curves).map_err(|e| e.to_string())
+    })?;
+    write_png(&png, SIZE, |root| {
+        draw(root, title, x_label, y_label, curves).map_err(|e| e.to_string())
+    })?;
+    Ok([svg, png])
+}
+
+/// A success map: start points in a plane, coloured by outcome, over the workspace with
+/// the obstacles' footprints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SuccessMap {
+    /// Title.
+    pub title: String,
+    /// Horizontal range and label.
+    pub x: (f64, f64, String),
+    /// Vertical range and label.
+    pub y: (f64, f64, String),
+    /// `(x, y, succeeded)`.
+    pub points: Vec<(f64, f64, bool)>,
+    /// Obstacle footprints `(x0, y0, x1, y1)`.
+    pub boxes: Vec<(f64, f64, f64, f64)>,
+    /// The goal `(x, y, radius)`, if every point shares it.
+    pub goal: Option<(f64, f64, f64)>,
+}
+
+/// Draws a success map as PNG (blue succeeded, red failed, as the paper's figures).
+pub fn success_map_png(path: &Path, map: &SuccessMap) -> Result<(), Error> {
+    write_png(path, (640, 640), |root| {
+        draw_map(root, map).map_err(|e| e.to_string())
+    })
+}
+
+fn draw_map<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    map: &SuccessMap,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(root)
+        .caption(&map.title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(44)
+        .build_cartesian_2d(map.x.0..map.x.1, map.y.0..map.y.1)?;
+    chart
+        .configure_mesh()
+        .x_desc(map.x.2.as_str())
+        .y_desc(map.y.2.as_str())
+        .disable_mesh()
+        .draw()?;
+    chart.draw_series(map.boxes.iter().map(|b| {
+        Rectangle::new(
+            [(b.0, b.1), (b.2, b.3)],
+            RGBColor(150, 150, 150).mix(0.5).filled(),
+        )
+    }))?;
+    let blue = RGBColor(31, 119, 180);
+    let red = RGBColor(214, 39, 40);
+    for ok in [true, false] {
+        let color = if ok { blue } else { red };
+        chart.draw_series(
+            map.points
+                .iter()
+                .filter(|p| p.2 == ok)
+                .map(|p| Circle::new((p.0, p.1), 2, color.mix(0.8).filled())),
+        )?;
     }
-    crate::error::write_atomic(path, svg.as_bytes())
+    if let Some((gx, gy, r)) = map.goal {
+        let n = 48;
+        let ring: Vec<(f64, f64)> = (0..=n)
+            .map(|k| {
+                let t = std::f64::consts::TAU * f64::from(k) / f64::from(n);
+                (gx + r * t.cos(), gy + r * t.sin())
+            })
+            .collect();
+        chart.draw_series(std::iter::once(PathElement::new(
+            ring,
+            GREEN.stroke_width(3),
+        )))?;
+    }
+    Ok(())
 }
 
 fn draw<DB: DrawingBackend>(
@@ -115,9 +258,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn curves_draw_an_svg_with_every_label() {
+    fn curves_draw_an_svg_with_every_label_and_a_png() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("c.svg");
+        let path = dir.path().join("c");
         let curves = vec![
             Curve {
                 label: "alpha".into(),
@@ -128,12 +271,55 @@ mod tests {
                 points: vec![(0.0, 1.0, 1.0, 1.0)],
             },
         ];
-        curves_svg(&path, "title", "step", "success", &curves).unwrap();
-        let svg = std::fs::read_to_string(&path).unwrap();
+        let [svg, png] = super::curves(&path, "title", "step", "success", &curves).unwrap();
+        let svg = std::fs::read_to_string(svg).unwrap();
         assert!(svg.contains("<svg") && svg.contains("alpha") && svg.contains("beta"));
         assert!(
             svg.contains("<polygon") || svg.contains("<path"),
             "no band drawn"
+        );
+        assert_png(&png, (900, 540));
+    }
+
+    fn decode(path: &Path) -> ((u32, u32), Vec<u8>) {
+        let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
+        let mut reader = png::Decoder::new(file).read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        ((info.width, info.height), buf)
+    }
+
+    /// Decodes a PNG and checks its size and that text and axes were drawn.
+    fn assert_png(path: &Path, size: (u32, u32)) {
+        let (got, buf) = decode(path);
+        assert_eq!(got, size);
+        let dark = buf.chunks(3).filter(|p| p.iter().all(|c| *c < 100)).count();
+        assert!(dark > 100, "only {dark} dark pixels: no text or axes drawn");
+    }
+
+    #[test]
+    fn success_maps_colour_points_by_outcome() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.png");
+        let map = SuccessMap {
+            title: "map".into(),
+            x: (0.0, 10.0, "x".into()),
+            y: (0.0, 10.0, "y".into()),
+            points: vec![(2.0, 2.0, true), (8.0, 8.0, false)],
+            boxes: vec![(4.0, 4.0, 6.0, 6.0)],
+            goal: Some((9.0, 1.0, 0.5)),
+        };
+        success_map_png(&path, &map).unwrap();
+        assert_png(&path, (640, 640));
+        let (_, buf) = decode(&path);
+        let count = |f: &dyn Fn(&[u8]) -> bool| buf.chunks(3).filter(|p| f(p)).count();
+        assert!(
+            count(&|p| p[2] > 150 && p[0] < 100) > 5,
+            "no blue success point"
+        );
+        assert!(
+            count(&|p| p[0] > 180 && p[1] < 90 && p[2] < 90) > 5,
+            "no red failure point"
         );
     }
 }

@@ -9,7 +9,7 @@
 //!   met column. It holds no wall times, host names or paths, so the tables of a sharded
 //!   run and of a local one are byte-identical;
 //! - `summary.csv`: the same numbers, one row per cell and metric;
-//! - `curves/<cell>.csv` and `curves.svg`: the learning curves (evaluations during
+//! - `curves/<cell>.csv`, `curves.svg` and `curves.png`: the learning curves (evaluations during
 //!   training), the mean over seeds with a ±1 standard deviation band;
 //! - `figures/`: the paper's own figures of each cell (for §4, the success maps);
 //! - `report.md`: all of it, with the budget, the runs and their wall times.
@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use kestrel_core::stats::{iqm, mean, std_dev, stratified_bootstrap_ci};
 
 use crate::error::{Error, read_text, write_atomic};
-use crate::plot::{Curve, curves_svg};
+use crate::plot::Curve;
 use crate::reproduce::run::{JOB_FILE, JobSpec, METRICS_FILE, RunMetrics};
 use crate::reproduce::{Cell, Metric, Paper, Unit, paper};
 
@@ -462,9 +462,8 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
     let curve_figure = if curves.is_empty() {
         None
     } else {
-        let path = out.join("curves.svg");
-        curves_svg(
-            &path,
+        crate::plot::curves(
+            &out.join("curves"),
             &format!(
                 "{}: evaluation during training (mean ± 1 sd over seeds)",
                 g.study
@@ -515,7 +514,10 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
         );
     }
     if let Some(f) = curve_figure {
-        let _ = writeln!(md, "## Learning curves\n\n![learning curves]({f})\n");
+        let _ = writeln!(
+            md,
+            "## Learning curves\n\n![learning curves]({f})\n\n(Also as `curves.png`.)\n"
+        );
         let _ = writeln!(md, "Per-cell CSVs are in `curves/`.\n");
     }
     if !figures.is_empty() {

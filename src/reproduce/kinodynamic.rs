@@ -278,6 +278,35 @@ fn bench<const D: usize>(
     }
 }
 
+/// The x-y projection of a benchmark for [`crate::plot::success_map_png`].
+fn png_map<const D: usize>(r: &BenchmarkReport<D>, title: &str) -> crate::plot::SuccessMap {
+    let ws = &r.workspace;
+    let goal = r
+        .instances
+        .first()
+        .map(|i| i.goal)
+        .filter(|g| r.instances.iter().all(|i| i.goal == *g));
+    crate::plot::SuccessMap {
+        title: format!("{title} (x-y)"),
+        x: (ws.min[0], ws.max[0], "x (m)".into()),
+        y: (ws.min[1], ws.max[1], "y (m)".into()),
+        points: r
+            .instances
+            .iter()
+            .map(|i| (i.start[0], i.start[1], i.success()))
+            .collect(),
+        boxes: r
+            .obstacles
+            .iter()
+            .map(|o| {
+                let (c, h) = (o.center(), o.half_extents());
+                (c[0] - h[0], c[1] - h[1], c[0] + h[0], c[1] + h[1])
+            })
+            .collect(),
+        goal: goal.map(|g| (g[0], g[1], r.goal_radius)),
+    }
+}
+
 fn maps<const D: usize>(
     r: &BenchmarkReport<D>,
     dir: &Path,
@@ -303,6 +332,12 @@ fn maps<const D: usize>(
             format!("{title}: starts in 3-D, blue succeeded, red failed"),
         )?;
     }
+    let png = format!("{stem}.png");
+    crate::plot::success_map_png(&dir.join(&png), &png_map(r, title))?;
+    figures.push((
+        png,
+        format!("{title}: starts on x-y (PNG), blue succeeded, red failed"),
+    ));
     Ok(())
 }
 
@@ -400,7 +435,8 @@ mod tests {
         .sum();
         assert!((total - 1.0).abs() < 1e-12, "outcomes sum to {total}");
         assert!(ev.metrics.contains_key("success_fixed_goal"));
-        for (f, _) in &ev.figures {
+        assert!(ev.figures.iter().any(|f| f.0.ends_with(".png")));
+        for (f, _) in ev.figures.iter().filter(|f| f.0.ends_with(".svg")) {
             let svg = std::fs::read_to_string(dir.path().join(f)).unwrap();
             assert!(svg.starts_with("<svg") || svg.starts_with("<?xml"), "{f}");
         }
