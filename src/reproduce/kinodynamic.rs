@@ -435,8 +435,16 @@ mod tests {
         .sum();
         assert!((total - 1.0).abs() < 1e-12, "outcomes sum to {total}");
         assert!(ev.metrics.contains_key("success_fixed_goal"));
-        assert!(ev.figures.iter().any(|f| f.0.ends_with(".png")));
-        for (f, _) in ev.figures.iter().filter(|f| f.0.ends_with(".svg")) {
+        assert!(
+            ev.figures
+                .iter()
+                .any(|f| Path::new(&f.0).extension().is_some_and(|e| e == "png"))
+        );
+        for (f, _) in ev
+            .figures
+            .iter()
+            .filter(|f| Path::new(&f.0).extension().is_some_and(|e| e == "svg"))
+        {
             let svg = std::fs::read_to_string(dir.path().join(f)).unwrap();
             assert!(svg.starts_with("<svg") || svg.starts_with("<?xml"), "{f}");
         }
