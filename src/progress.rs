@@ -77,7 +77,7 @@ impl Progress {
             let bar = m.add(ProgressBar::new(steps.max(1)));
             bar.set_style(
                 ProgressStyle::with_template(
-                    "{prefix:<28} [{bar:24}] {pos:>8}/{len:8} {per_sec:>12} ETA {eta:>4} {msg}",
+                    "{prefix:<28} [{bar:24}] {pos:>8}/{len:8} ETA {eta:>4} {msg}",
                 )
                 .unwrap_or_else(|_| ProgressStyle::default_bar())
                 .progress_chars("=> "),
@@ -163,6 +163,8 @@ impl Callback for JobProgress<'_> {
         }
         if let Some(b) = &self.bar {
             b.set_position(step);
+            let (rate, _) = self.rate(step);
+            b.set_message(format!("{rate:>7.0} steps/s  {}", self.last_eval));
         } else if step >= self.next_log && step < self.steps {
             self.next_log = step + (self.steps / 4).max(1);
             let (rate, eta) = self.rate(step);
@@ -189,9 +191,6 @@ impl Callback for JobProgress<'_> {
             ),
             None => format!("eval return {:.1}", r.mean_return),
         };
-        if let Some(b) = &self.bar {
-            b.set_message(self.last_eval.clone());
-        }
         Control::Continue
     }
 }

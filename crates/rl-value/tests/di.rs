@@ -56,7 +56,7 @@ fn success_rate(seed: u64) -> f64 {
 #[test]
 fn dqn_plans_in_scenario_2_3d() {
     let rates = [success_rate(0), success_rate(1)];
-    let mean = (rates[0] + rates[1]) / 2.0;
+    let mean = f64::midpoint(rates[0], rates[1]);
     assert!(
         mean >= 0.87,
         "mean success {mean} over seeds 0-1 {rates:?} (need 0.87)"
