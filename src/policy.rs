@@ -11,7 +11,7 @@
 //!
 //! let mut policy = Policy::load("runs/dqn-cartpole".as_ref())?;
 //! let action = policy.discrete(&[0.0, 0.1, 0.0, -0.1])?;
-//! # Ok::<(), kestrel::Error>(())
+//! # Ok::<(), Box<dyn std::error::Error + Send + Sync>>(())
 //! ```
 
 use std::path::Path;
