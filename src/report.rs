@@ -447,8 +447,14 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
             let step = per_seed[0][i].0;
             let v: Vec<f64> = per_seed.iter().map(|s| s[i].1).collect();
             let (m, sd) = (mean(&v), if v.len() > 1 { std_dev(&v) } else { 0.0 });
-            let _ = writeln!(c, "{step},{m},{sd},{},{},{}", m - sd, m + sd, v.len());
-            points.push((step, m, m - sd, m + sd));
+            // A rate's band stays inside [0, 1].
+            let (lo, hi) = if column.ends_with("rate") {
+                ((m - sd).max(0.0), (m + sd).min(1.0))
+            } else {
+                (m - sd, m + sd)
+            };
+            let _ = writeln!(c, "{step},{m},{sd},{lo},{hi},{}", v.len());
+            points.push((step, m, lo, hi));
         }
         write_atomic(
             &out.join("curves").join(format!("{}.csv", cell.id)),
