@@ -16,6 +16,8 @@
 //! episodes = 50            # greedy episodes of the final evaluation
 //! seeds = 3                # training seeds first_seed, first_seed + 1, ...
 //! first_seed = 0
+//! # evaluate = "kinodynamic"  # optional: score each run with a paper's benchmark instead
+//!                             # (`episodes` instances from `eval_seed`)
 //!
 //! [grid]                   # dotted config keys, each with its values
 //! lr = [0.001, 0.0005]
@@ -113,6 +115,10 @@ pub struct Grid {
     /// Root seed of the final evaluation.
     #[serde(default = "default_eval_seed")]
     pub eval_seed: u64,
+    /// Score runs with this paper's evaluation (its benchmark) instead of greedy episodes
+    /// of the env; the env must be one of the paper's cells' envs.
+    #[serde(default)]
+    pub evaluate: Option<String>,
     /// Dotted config keys with their values.
     #[serde(default)]
     pub grid: BTreeMap<String, Vec<toml::Value>>,
@@ -155,6 +161,15 @@ impl Grid {
         }
         if g.steps == 0 || g.seeds == 0 || g.episodes == 0 {
             return Err(bad("steps, seeds and episodes must be at least 1".into()));
+        }
+        if let Some(p) = &g.evaluate {
+            let p = paper(p).map_err(|e| bad(e.to_string()))?;
+            if !p.cells.iter().any(|c| c.env == g.env) {
+                return Err(bad(format!(
+                    "paper `{}` evaluates no cell on env `{}`",
+                    p.id, g.env
+                )));
+            }
         }
         if let Some((k, _)) = g.grid.iter().find(|(_, v)| v.is_empty()) {
             return Err(bad(format!("grid key `{k}` has no values")));
@@ -241,6 +256,7 @@ impl Grid {
                         eval_seed: self.eval_seed,
                         budget: cell.budget(mode),
                         cell: cell.clone(),
+                        evaluator: self.evaluate.clone(),
                     },
                 });
             }
@@ -374,6 +390,23 @@ mod tests {
         .unwrap();
         let e = Spec::parse(path.to_str().unwrap()).unwrap_err().to_string();
         assert!(e.contains("unknown env `nope`"), "{e}");
+        std::fs::write(
+            &path,
+            "name = \"g\"\nenv = \"cartpole\"\nalgo = \"dqn\"\nsteps = 100\nevaluate = \"kinodynamic\"\n",
+        )
+        .unwrap();
+        let e = Spec::parse(path.to_str().unwrap()).unwrap_err().to_string();
+        assert!(e.contains("evaluates no cell on env `cartpole`"), "{e}");
+        std::fs::write(
+            &path,
+            "name = \"g\"\nenv = \"di-s1\"\nalgo = \"dqn\"\nsteps = 100\nevaluate = \"kinodynamic\"\n",
+        )
+        .unwrap();
+        let Spec::Grid(g) = Spec::parse(path.to_str().unwrap()).unwrap() else {
+            panic!("not a grid")
+        };
+        let jobs = g.jobs(Mode::Full, dir.path());
+        assert_eq!(jobs[0].spec.evaluator.as_deref(), Some("kinodynamic"));
         let e = Spec::parse("nope").unwrap_err().to_string();
         assert!(e.contains("unknown paper `nope`"), "{e}");
     }

@@ -18,8 +18,8 @@ use std::path::Path;
 
 use kestrel_di::world::Violation;
 use kestrel_di::{
-    BenchmarkReport, BenchmarkSpec, GoalSpec, KinoConfig, Outcome, Scenario, SuccessMapOptions,
-    agent_config, pd_action, run_discrete,
+    BenchmarkReport, BenchmarkSpec, GoalSpec, Outcome, Scenario, SuccessMapOptions, agent_config,
+    pd_policy, run_discrete,
 };
 
 use super::{Budget, Cell, Claim, EvalContext, Evaluation, Metric, Paper, Unit};
@@ -69,26 +69,16 @@ fn cell(id: &str, label: &str, env: &str, algo: &str) -> Cell {
 /// The paper's registry entry.
 pub fn paper() -> Paper {
     let mut cells = Vec::new();
-    for (dim, prefix) in [("3-D", "di"), ("2-D", "di2d")] {
-        let d = if dim == "3-D" { "3d" } else { "2d" };
-        for k in 1..=4 {
-            cells.push(cell(
-                &format!("s{k}-{d}"),
-                &format!("DQN, S{k}, {dim}"),
-                &format!("{prefix}-s{k}"),
-                "dqn",
-            ));
-        }
-    }
-    for (dim, prefix) in [("3-D", "di"), ("2-D", "di2d")] {
-        let d = if dim == "3-D" { "3d" } else { "2d" };
-        for k in 1..=4 {
-            cells.push(cell(
-                &format!("pd-s{k}-{d}"),
-                &format!("PD baseline, S{k}, {dim}"),
-                &format!("{prefix}-s{k}"),
-                "pd",
-            ));
+    for (algo, id, name) in [("dqn", "", "DQN"), ("pd", "pd-", "PD baseline")] {
+        for (dim, d, prefix) in [("3-D", "3d", "di"), ("2-D", "2d", "di2d")] {
+            for k in 1..=4 {
+                cells.push(cell(
+                    &format!("{id}s{k}-{d}"),
+                    &format!("{name}, S{k}, {dim}"),
+                    &format!("{prefix}-s{k}"),
+                    algo,
+                ));
+            }
         }
     }
     let pct = |key, label| Metric {
@@ -221,27 +211,6 @@ fn outcome_metrics<const D: usize>(r: &BenchmarkReport<D>, m: &mut BTreeMap<Stri
     }
 }
 
-/// The PD baseline sees the paper's raw, absolute observations and decodes them.
-fn pd_policy<const D: usize>(cfg: &KinoConfig<D>) -> impl FnMut(&[f32]) -> usize + use<D> {
-    let fixed_goal = match &cfg.goal {
-        GoalSpec::Fixed { center } => Some(*center),
-        _ => None,
-    };
-    move |obs: &[f32]| {
-        let mut p = [0.0; D];
-        let mut v = [0.0; D];
-        let mut g = fixed_goal.unwrap_or([0.0; D]);
-        for i in 0..D {
-            p[i] = f64::from(obs[i]);
-            v[i] = f64::from(obs[D + i]);
-            if fixed_goal.is_none() {
-                g[i] = f64::from(obs[2 * D + i]);
-            }
-        }
-        pd_action(&p, &v, &g)
-    }
-}
-
 fn bench<const D: usize>(
     ctx: &mut EvalContext<'_>,
     scenario: Scenario,
@@ -274,7 +243,8 @@ fn bench<const D: usize>(
             // The decoder reads the goal from the observation only for random goals.
             cfg.goal = g;
         }
-        run_discrete(&cfg, &spec, pd_policy(&cfg)).map_err(|e| run_err(dir, e))
+        let pd = pd_policy(&cfg).map_err(|e| run_err(dir, e))?;
+        run_discrete(&cfg, &spec, pd).map_err(|e| run_err(dir, e))
     }
 }
 
@@ -421,8 +391,11 @@ mod tests {
         };
         let ev = (paper.evaluate)(&mut ctx).unwrap();
         let cfg = Scenario::S2.config::<3>().unwrap();
-        let direct = run_discrete(&cfg, &BenchmarkSpec::new(200, 9), pd_policy(&cfg)).unwrap();
+        let direct =
+            run_discrete(&cfg, &BenchmarkSpec::new(200, 9), pd_policy(&cfg).unwrap()).unwrap();
         assert_eq!(ev.metrics["success"], direct.success_rate());
+        // The PD decoder refuses the agent's normalized, relative view.
+        assert!(pd_policy(&agent_config::<3>(Scenario::S2).unwrap()).is_err());
         let total: f64 = [
             "success",
             "violation_speed",

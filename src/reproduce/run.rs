@@ -50,6 +50,10 @@ pub struct JobSpec {
     pub budget: Budget,
     /// The cell.
     pub cell: Cell,
+    /// The paper whose evaluation gives the metrics, where it is not the study's own (a
+    /// grid sweep tuned on a paper's benchmark).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub evaluator: Option<String>,
 }
 
 impl JobSpec {
@@ -183,6 +187,7 @@ pub fn paper_jobs(
                     eval_seed: paper.eval_seed,
                     budget: sel.overrides.apply(c.budget(mode)),
                     cell: c.clone(),
+                    evaluator: None,
                 },
             });
         }
@@ -203,12 +208,15 @@ pub enum Status {
     Baseline,
 }
 
-/// The evaluation function of a study.
-fn evaluator(study: &str) -> Result<fn(&mut EvalContext<'_>) -> Result<Evaluation, Error>, Error> {
-    if study.starts_with(GRID_PREFIX) {
-        Ok(grid_evaluate)
-    } else {
-        Ok(paper(study)?.evaluate)
+/// The evaluation function of a run: its `evaluator` paper's, else its study's (the
+/// generic greedy-episode evaluation for a grid).
+fn evaluator(
+    spec: &JobSpec,
+) -> Result<fn(&mut EvalContext<'_>) -> Result<Evaluation, Error>, Error> {
+    match (&spec.evaluator, spec.study.starts_with(GRID_PREFIX)) {
+        (Some(p), _) => Ok(paper(p)?.evaluate),
+        (None, true) => Ok(grid_evaluate),
+        (None, false) => Ok(paper(&spec.study)?.evaluate),
     }
 }
 
@@ -386,7 +394,7 @@ pub fn run_job(job: &Job, progress: &mut JobProgress<'_>) -> Result<(Status, Run
     let train_seconds = t0.elapsed().as_secs_f64();
     progress.status(&format!("evaluating on {} instances", budget.instances));
     let t1 = Instant::now();
-    let evaluate = evaluator(&job.spec.study)?;
+    let evaluate = evaluator(&job.spec)?;
     let mut ctx = EvalContext {
         cell,
         policy: policy.as_mut(),

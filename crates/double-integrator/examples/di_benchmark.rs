@@ -1,4 +1,4 @@
-//! Runs the paper's planning benchmark with the hand-written [`pd_action`] baseline on
+//! Runs the paper's planning benchmark with the hand-written `pd_action` baseline on
 //! every scenario in 2-D and 3-D, prints the success rates, and writes the success
 //! maps as SVG.
 //!
@@ -6,7 +6,7 @@
 //! (defaults: 1000 instances, the system temp dir).
 
 use kestrel_di::{
-    BenchmarkReport, BenchmarkSpec, KinoConfig, Scenario, SuccessMapOptions, pd_action,
+    BenchmarkReport, BenchmarkSpec, KinoConfig, Scenario, SuccessMapOptions, pd_policy,
     run_discrete,
 };
 
@@ -15,23 +15,7 @@ fn run<const D: usize>(
     spec: &BenchmarkSpec<D>,
 ) -> Result<(KinoConfig<D>, BenchmarkReport<D>), Box<dyn std::error::Error>> {
     let cfg = s.config::<D>()?;
-    let fixed_goal = match &cfg.goal {
-        kestrel_di::GoalSpec::Fixed { center } => Some(*center),
-        _ => None,
-    };
-    let report = run_discrete(&cfg, spec, |obs| {
-        let mut p = [0.0; D];
-        let mut v = [0.0; D];
-        let mut g = fixed_goal.unwrap_or([0.0; D]);
-        for i in 0..D {
-            p[i] = f64::from(obs[i]);
-            v[i] = f64::from(obs[D + i]);
-            if fixed_goal.is_none() {
-                g[i] = f64::from(obs[2 * D + i]);
-            }
-        }
-        pd_action(&p, &v, &g)
-    })?;
+    let report = run_discrete(&cfg, spec, pd_policy(&cfg)?)?;
     Ok((cfg, report))
 }
 

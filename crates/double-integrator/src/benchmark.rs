@@ -9,6 +9,7 @@ use kestrel_core::{Env, EnvError, SeedStream};
 use serde::{Deserialize, Serialize};
 
 use crate::env::{ActionMode, Continuous, Discrete, KinoEnv, Outcome, ResetOptions};
+use crate::error::DiError;
 use crate::geometry::{Aabb, Obstacle};
 use crate::scenario::{GoalSpec, KinoConfig, StartSpec};
 
@@ -205,6 +206,38 @@ pub fn pd_action<const D: usize>(p: &[f64; D], v: &[f64; D], goal: &[f64; D]) ->
         }
     }
     2 * best.0 + usize::from(best.1 < 0.0)
+}
+
+/// [`pd_action`] as a policy over the observations of `config`, which must be the paper's
+/// raw view (positions and velocities in metres and m/s, the goal absolute, as
+/// [`Scenario::config`](crate::Scenario::config) gives); the goal is read from the
+/// observation where it is random, else taken from the config.
+pub fn pd_policy<const D: usize>(
+    config: &KinoConfig<D>,
+) -> Result<impl FnMut(&[f32]) -> usize + use<D>, DiError> {
+    if config.normalize_obs || config.relative_targets {
+        return Err(DiError::config(
+            "normalize_obs",
+            "the PD policy decodes raw, absolute observations (normalize_obs and relative_targets off)",
+        ));
+    }
+    let fixed_goal = match &config.goal {
+        GoalSpec::Fixed { center } => Some(*center),
+        GoalSpec::Random => None,
+    };
+    Ok(move |obs: &[f32]| {
+        let mut p = [0.0; D];
+        let mut v = [0.0; D];
+        let mut g = fixed_goal.unwrap_or([0.0; D]);
+        for i in 0..D {
+            p[i] = f64::from(obs[i]);
+            v[i] = f64::from(obs[D + i]);
+            if fixed_goal.is_none() {
+                g[i] = f64::from(obs[2 * D + i]);
+            }
+        }
+        pd_action(&p, &v, &g)
+    })
 }
 
 /// The colour of a successful start.

@@ -104,7 +104,7 @@ pub mod world;
 
 pub use benchmark::{
     BenchmarkReport, BenchmarkSpec, InstanceResult, Projection, SuccessMapOptions, pd_action,
-    run_continuous, run_discrete,
+    pd_policy, run_continuous, run_discrete,
 };
 pub use dynamics::{Arc, State, checked_step, step_exact};
 pub use env::{
