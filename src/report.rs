@@ -23,7 +23,7 @@ use kestrel_core::stats::{iqm, mean, std_dev, stratified_bootstrap_ci};
 use crate::error::{Error, read_text, write_atomic};
 use crate::plot::Curve;
 use crate::reproduce::run::{JOB_FILE, JobSpec, METRICS_FILE, RunMetrics};
-use crate::reproduce::{Cell, Metric, Paper, Unit, paper};
+use crate::reproduce::{Cell, Paper, Unit, paper};
 
 /// Bootstrap resamples of each confidence interval.
 pub const BOOTSTRAP_REPS: usize = 10_000;
@@ -230,10 +230,25 @@ fn group(runs: &[FoundRun]) -> Result<Grouped<'_>, Error> {
     })
 }
 
+/// A column of the table.
+struct Column {
+    key: String,
+    label: String,
+    unit: Unit,
+}
+
 /// The metrics of the table: the paper's, or for a grid every key the runs report.
-fn metrics_of(g: &Grouped<'_>) -> Vec<Metric> {
+fn columns(g: &Grouped<'_>) -> Vec<Column> {
     if let Some(p) = &g.paper {
-        return p.metrics.clone();
+        return p
+            .metrics
+            .iter()
+            .map(|m| Column {
+                key: m.key.to_string(),
+                label: m.label.to_string(),
+                unit: m.unit,
+            })
+            .collect();
     }
     let mut keys: Vec<String> = g
         .cells
@@ -245,14 +260,10 @@ fn metrics_of(g: &Grouped<'_>) -> Vec<Metric> {
     keys.sort();
     keys.dedup();
     keys.into_iter()
-        .map(|k| {
-            let k: &'static str = Box::leak(k.into_boxed_str());
-            Metric {
-                key: k,
-                label: k,
-                unit: Unit::Plain,
-                higher_is_better: true,
-            }
+        .map(|k| Column {
+            label: k.clone(),
+            key: k,
+            unit: Unit::Plain,
         })
         .collect()
 }
@@ -297,16 +308,16 @@ fn eval_curve(dir: &Path, column: &str) -> Result<Vec<(f64, f64)>, Error> {
 pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
     let runs = find_runs(roots)?;
     let g = group(&runs)?;
-    let metrics = metrics_of(&g);
+    let metrics = columns(&g);
     std::fs::create_dir_all(out).map_err(Error::io("create directory", out))?;
 
     // Statistics per cell and metric.
     let mut stats: BTreeMap<(String, String), CellStat> = BTreeMap::new();
     for (cell, rs) in &g.cells {
         for m in &metrics {
-            let v = values(rs, m.key);
+            let v = values(rs, &m.key);
             if !v.is_empty() {
-                stats.insert((cell.id.clone(), m.key.to_string()), CellStat::of(&v));
+                stats.insert((cell.id.clone(), m.key.clone()), CellStat::of(&v));
             }
         }
     }
@@ -381,9 +392,9 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
         let _ = writeln!(tables);
     }
     let _ = writeln!(tables, "## Every cell\n");
-    let shown: Vec<&Metric> = metrics
+    let shown: Vec<&Column> = metrics
         .iter()
-        .filter(|m| stats.keys().any(|(_, k)| k == m.key))
+        .filter(|m| stats.keys().any(|(_, k)| *k == m.key))
         .collect();
     let _ = write!(tables, "| cell | seeds |");
     for m in &shown {
@@ -399,7 +410,7 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
         let n = rs.iter().filter(|r| r.metrics.is_some()).count();
         let _ = write!(tables, "| {} | {n} |", cell.label);
         for m in &shown {
-            match stats.get(&(cell.id.clone(), m.key.to_string())) {
+            match stats.get(&(cell.id.clone(), m.key.clone())) {
                 Some(s) => {
                     let _ = write!(tables, " {} |", s.show(m.unit));
                     let _ = writeln!(

@@ -154,8 +154,12 @@ pub fn paper() -> Paper {
             },
         ],
         quick_note: "100 000 env steps per run (about 1700 episodes), 2 seeds, 1000 benchmark \
-            instances: DQN is past the PD floor on the obstacle scenarios and its curves climb \
-            from the random policy's 0% success, but it is below its full-budget numbers.",
+            instances. What it shows: learning. Every cell's evaluation climbs from 0% success \
+            (the random policy) to roughly 30–90% within the budget. It is not the paper's \
+            table: two seeds at this budget vary widely (S1 above all, from 14% to 92% between \
+            seeds), and in our runs DQN stayed below the obstacle-unaware PD controller on every \
+            scenario. \
+            The full run (`--full`, docs/results/kinodynamic.md) is the reference.",
         full_note: "300 000 env steps per run (about 5000 episodes; the preset's tuned budget), \
             5 seeds, 5000 benchmark instances. The paper trains 23–30 million episodes per \
             scenario (§V), about 5000 times more.",
