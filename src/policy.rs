@@ -38,6 +38,17 @@ pub enum Policy {
     PgContinuous(Box<PgAgent<Vec<f32>>>),
 }
 
+/// The file (under the run directory's `checkpoint/`) that a run of `algo` writes its
+/// last checkpoint to, or `None` for an unknown algorithm.
+pub fn checkpoint_file(algo: &str) -> Option<&'static str> {
+    match algo {
+        "dqn" | "ddqn" => Some(kestrel_value::dqn::AGENT_FILE),
+        "ddpg" | "td3" | "itd3" | "sd3" | "etgl" | "sac" => Some(kestrel_ac::offpolicy::AGENT_FILE),
+        "ppo" | "trpo" => Some(kestrel_pg::CHECKPOINT_FILE),
+        _ => None,
+    }
+}
+
 fn run_err(dir: &Path, e: impl Into<BoxError>) -> Error {
     Error::Run {
         dir: dir.to_path_buf(),
@@ -49,32 +60,30 @@ impl Policy {
     /// Loads the policy of the run in `dir` from its last checkpoint.
     pub fn load(dir: &Path) -> Result<Self, Error> {
         let spec = RunSpec::read(dir).map_err(|e| run_err(dir, e))?;
-        let ck = dir.join("checkpoint");
-        let missing = |file: &str| {
-            let p = ck.join(file);
-            if p.is_file() {
-                Ok(p)
-            } else {
-                Err(run_err(
-                    dir,
-                    format!(
-                        "no checkpoint {} (the run has not written one yet)",
-                        p.display()
-                    ),
-                ))
-            }
-        };
+        let file = checkpoint_file(&spec.algo).ok_or_else(|| Error::UnknownName {
+            what: "algorithm",
+            name: spec.algo.clone(),
+            known: crate::train::ALGOS
+                .iter()
+                .map(|a| a.0)
+                .collect::<Vec<_>>()
+                .join(", "),
+        })?;
+        let p = dir.join("checkpoint").join(file);
+        if !p.is_file() {
+            return Err(run_err(
+                dir,
+                format!(
+                    "no checkpoint {} (the run has not written one yet)",
+                    p.display()
+                ),
+            ));
+        }
         Ok(match spec.algo.as_str() {
             "dqn" | "ddqn" => {
-                let p = missing(kestrel_value::dqn::AGENT_FILE)?;
                 Policy::Value(Box::new(DqnAgent::load(&p).map_err(|e| run_err(dir, e))?))
             }
-            "ddpg" | "td3" | "itd3" | "sd3" | "etgl" | "sac" => {
-                let p = missing(kestrel_ac::offpolicy::AGENT_FILE)?;
-                Policy::ActorCritic(Box::new(AcAgent::load(&p).map_err(|e| run_err(dir, e))?))
-            }
             "ppo" | "trpo" => {
-                let p = missing(kestrel_pg::CHECKPOINT_FILE)?;
                 let ck = kestrel_nn::Checkpoint::load(&p).map_err(|e| run_err(dir, e))?;
                 match make_env(&spec.env).map_err(|e| run_err(dir, e))? {
                     AnyEnv::Discrete(_) => Policy::PgDiscrete(Box::new(
@@ -85,17 +94,8 @@ impl Policy {
                     )),
                 }
             }
-            other => {
-                return Err(Error::UnknownName {
-                    what: "algorithm",
-                    name: other.to_string(),
-                    known: crate::train::ALGOS
-                        .iter()
-                        .map(|a| a.0)
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                });
-            }
+            // The six actor-critics (checkpoint_file knows no other algorithm).
+            _ => Policy::ActorCritic(Box::new(AcAgent::load(&p).map_err(|e| run_err(dir, e))?)),
         })
     }
 

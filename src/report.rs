@@ -183,6 +183,12 @@ fn group(runs: &[FoundRun]) -> Result<Grouped<'_>, Error> {
     for (id, mut rs) in by_cell {
         rs.sort_by_key(|r| r.spec.seed);
         let a = rs[0];
+        let config_a = a.dir.join("config.toml");
+        let text_a = if config_a.is_file() {
+            Some(read_text(&config_a)?)
+        } else {
+            None
+        };
         for b in &rs[1..] {
             let mut bs = b.spec.clone();
             bs.seed = a.spec.seed;
@@ -193,12 +199,15 @@ fn group(runs: &[FoundRun]) -> Result<Grouped<'_>, Error> {
                     b.dir.display()
                 )));
             }
-            let (ca, cb) = (a.dir.join("config.toml"), b.dir.join("config.toml"));
-            if ca.is_file() && cb.is_file() && read_text(&ca)? != read_text(&cb)? {
+            let config_b = b.dir.join("config.toml");
+            if let Some(text_a) = &text_a
+                && config_b.is_file()
+                && *text_a != read_text(&config_b)?
+            {
                 return Err(Error::Mismatch(format!(
                     "cell {id}: {} and {} differ (different learner configs)",
-                    ca.display(),
-                    cb.display()
+                    config_a.display(),
+                    config_b.display()
                 )));
             }
         }
@@ -284,11 +293,8 @@ fn eval_curve(dir: &Path, column: &str) -> Result<Vec<(f64, f64)>, Error> {
     let text = read_text(&path)?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
-    let col = header
-        .iter()
-        .position(|h| *h == column)
-        .or_else(|| header.iter().position(|h| *h == "mean_return"));
-    let Some(col) = col else {
+    // `column` is one of kestrel-core's EVAL_HEADER columns.
+    let Some(col) = header.iter().position(|h| *h == column) else {
         return Ok(Vec::new());
     };
     let mut out = Vec::new();

@@ -5,8 +5,11 @@
 
 use std::path::{Path, PathBuf};
 
+use kestrel_ac::{ddpg, etgl, itd3, sac, sd3, td3};
 use kestrel_core::vector::{Execution, VecEnv};
 use kestrel_core::{Callback, DynContinuousEnv, DynDiscreteEnv, TrainOptions, TrainReport};
+use kestrel_pg::{PpoConfig, TrpoConfig};
+use kestrel_value::DqnConfig;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
@@ -25,10 +28,6 @@ pub const ALGOS: [(&str, &str); 10] = [
     ("ppo", "discrete or continuous"),
     ("trpo", "discrete or continuous"),
 ];
-
-use kestrel_ac::{ddpg, etgl, itd3, sac, sd3, td3};
-use kestrel_pg::{PpoConfig, TrpoConfig};
-use kestrel_value::DqnConfig;
 
 /// A named preset: a constructor in the learner crate.
 type Presets<C, const N: usize> = [(&'static str, fn() -> C); N];

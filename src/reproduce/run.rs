@@ -249,15 +249,9 @@ fn grid_evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     })
 }
 
-fn has_checkpoint(dir: &Path) -> bool {
-    let ck = dir.join("checkpoint");
-    [
-        kestrel_value::dqn::AGENT_FILE,
-        kestrel_ac::offpolicy::AGENT_FILE,
-        kestrel_pg::CHECKPOINT_FILE,
-    ]
-    .iter()
-    .any(|f| ck.join(f).is_file())
+/// True if the run in `dir` (of `algo`) has written a checkpoint to resume from.
+fn has_checkpoint(dir: &Path, algo: &str) -> bool {
+    crate::policy::checkpoint_file(algo).is_some_and(|f| dir.join("checkpoint").join(f).is_file())
         && dir.join(crate::train::RUN_SPEC_FILE).is_file()
 }
 
@@ -365,7 +359,7 @@ pub fn run_job(job: &Job, progress: &mut JobProgress<'_>) -> Result<(Status, Run
     let (status, mut policy) = if cell.is_baseline() {
         (Status::Baseline, None)
     } else {
-        let status = if has_checkpoint(dir) {
+        let status = if has_checkpoint(dir, &cell.algo) {
             progress.status("resuming from its checkpoint");
             crate::train::resume_with_callback(dir, None, false, progress).map_err(run_err)?;
             Status::Resumed
