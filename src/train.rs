@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use kestrel_ac::{ddpg, etgl, itd3, sac, sd3, td3};
+use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_core::vector::{Execution, VecEnv};
 use kestrel_core::{Callback, DynContinuousEnv, DynDiscreteEnv, TrainOptions, TrainReport};
 use kestrel_pg::{PpoConfig, TrpoConfig};
@@ -152,7 +153,9 @@ fn pick<C: DeserializeOwned + Serialize>(
     if let Some(path) = &req.config {
         let text =
             std::fs::read_to_string(path).map_err(|e| format!("read {}: {e}", path.display()))?;
-        return toml::from_str(&text).map_err(|e| format!("config {}: {e}", path.display()).into());
+        // Unknown keys, wrong types and syntax errors name the key path and its line.
+        return kestrel_core::config::from_toml(&text)
+            .map_err(|e| format!("config {}: {e}", path.display()).into());
     }
     let names: Vec<&str> = presets.iter().map(|p| p.0).collect();
     let wanted = if req.preset == "auto" {
@@ -317,27 +320,41 @@ fn dispatch(
     }
 }
 
+/// Trains (or resumes) an off-policy run of the algorithm `config` describes, through the
+/// one generic entry-point family of kestrel-core.
+fn train_off_policy<C, E>(
+    config: &C,
+    (env, eval_env): (E, E),
+    req: &TrainRequest,
+    resume: bool,
+    cb: &mut dyn Callback,
+) -> Result<TrainOutcome, BoxError>
+where
+    C: BuildOffPolicy<E>,
+    E: kestrel_core::Env<Obs = Vec<f32>>,
+{
+    use kestrel_core::offpolicy::{resume_with_callbacks, train_with_callbacks};
+    let (_, report) = if resume {
+        resume_with_callbacks(config, env, eval_env, &req.opts, &mut [cb])?
+    } else {
+        train_with_callbacks(config, env, eval_env, &req.opts, &mut [cb])?
+    };
+    Ok(TrainOutcome::Trained(report))
+}
+
 fn train_value(
     req: &TrainRequest,
     resume: bool,
     cb: &mut dyn Callback,
 ) -> Result<TrainOutcome, BoxError> {
-    use kestrel_value::{ddqn, dqn};
-    let config: DqnConfig = pick(req, &DQN_PRESETS)?;
+    let mut config: DqnConfig = pick(req, &DQN_PRESETS)?;
+    if req.algo == "ddqn" {
+        config = kestrel_value::ddqn::config(&config);
+    }
     if req.print_config {
         return to_toml(&config);
     }
-    let (env, eval_env) = discrete_pair(&req.env)?;
-    // The checkpoint holds the whole DQN config (the target rule included).
-    let (_, report) = if resume {
-        dqn::resume_with_callbacks(env, eval_env, &req.opts, &mut [cb])?
-    } else if req.algo == "ddqn" {
-        let config = ddqn::config(&config);
-        dqn::train_with_callbacks(&config, env, eval_env, &req.opts, &mut [cb])?
-    } else {
-        dqn::train_with_callbacks(&config, env, eval_env, &req.opts, &mut [cb])?
-    };
-    Ok(TrainOutcome::Trained(report))
+    train_off_policy(&config, discrete_pair(&req.env)?, req, resume, cb)
 }
 
 fn train_ac(
@@ -345,28 +362,28 @@ fn train_ac(
     resume: bool,
     cb: &mut dyn Callback,
 ) -> Result<TrainOutcome, BoxError> {
-    macro_rules! go {
-        ($module:ident, $config:ty, $presets:expr) => {{
-            let config: $config = pick(req, $presets)?;
-            if req.print_config {
-                return to_toml(&config);
-            }
-            let (env, eval_env) = continuous_pair(&req.env)?;
-            let (_, report) = if resume {
-                $module::resume_with_callbacks(&config, env, eval_env, &req.opts, &mut [&mut *cb])?
-            } else {
-                $module::train_with_callbacks(&config, env, eval_env, &req.opts, &mut [&mut *cb])?
-            };
-            Ok(TrainOutcome::Trained(report))
-        }};
+    fn go<C>(
+        req: &TrainRequest,
+        presets: &[(&str, fn() -> C)],
+        resume: bool,
+        cb: &mut dyn Callback,
+    ) -> Result<TrainOutcome, BoxError>
+    where
+        C: BuildOffPolicy<DynContinuousEnv> + DeserializeOwned,
+    {
+        let config: C = pick(req, presets)?;
+        if req.print_config {
+            return to_toml(&config);
+        }
+        train_off_policy(&config, continuous_pair(&req.env)?, req, resume, cb)
     }
     match req.algo.as_str() {
-        "ddpg" => go!(ddpg, ddpg::DdpgConfig, &DDPG_PRESETS),
-        "td3" => go!(td3, td3::Td3Config, &TD3_PRESETS),
-        "itd3" => go!(itd3, itd3::Itd3Config, &ITD3_PRESETS),
-        "sd3" => go!(sd3, sd3::Sd3Config, &SD3_PRESETS),
-        "etgl" => go!(etgl, etgl::EtglConfig, &ETGL_PRESETS),
-        _ => go!(sac, sac::SacConfig, &SAC_PRESETS),
+        "ddpg" => go(req, &DDPG_PRESETS, resume, cb),
+        "td3" => go(req, &TD3_PRESETS, resume, cb),
+        "itd3" => go(req, &ITD3_PRESETS, resume, cb),
+        "sd3" => go(req, &SD3_PRESETS, resume, cb),
+        "etgl" => go(req, &ETGL_PRESETS, resume, cb),
+        _ => go(req, &SAC_PRESETS, resume, cb),
     }
 }
 

@@ -249,10 +249,14 @@ fn grid_evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     })
 }
 
-/// True if the run in `dir` (of `algo`) has written a checkpoint to resume from.
+/// True if the run in `dir` (of `algo`) has written a checkpoint to resume from: the
+/// envelope (`run.json`, written last), or a checkpoint of an earlier format, which the
+/// resume then reports as such rather than silently starting the run over.
 fn has_checkpoint(dir: &Path, algo: &str) -> bool {
-    crate::policy::checkpoint_file(algo).is_some_and(|f| dir.join("checkpoint").join(f).is_file())
-        && dir.join(crate::train::RUN_SPEC_FILE).is_file()
+    let ck = dir.join("checkpoint");
+    ck.join(kestrel_core::checkpoint::ENVELOPE_FILE).is_file()
+        || crate::policy::checkpoint_file(algo).is_some_and(|f| ck.join(f).is_file())
+            && dir.join(crate::train::RUN_SPEC_FILE).is_file()
 }
 
 /// The config file of a cell with overrides: the preset's config with the dotted keys

@@ -58,13 +58,13 @@ fn main() -> Result<(), kestrel_ac::AcError> {
             ..TrainOptions::default()
         };
         let t = Instant::now();
-        let (_, r) = ddpg::train(&d, mk(), mk(), &opts)?;
+        let (_, r) = kestrel_ac::train(&d, mk(), mk(), &opts)?;
         summary("ddpg", seed, &r, t.elapsed().as_secs_f64());
         let t = Instant::now();
-        let (_, r) = etgl::train(&e, mk(), mk(), &opts)?;
+        let (_, r) = kestrel_ac::train(&e, mk(), mk(), &opts)?;
         summary("etgl", seed, &r, t.elapsed().as_secs_f64());
         let t = Instant::now();
-        let (_, r) = etgl::train(&es, mk(), mk(), &opts)?;
+        let (_, r) = kestrel_ac::train(&es, mk(), mk(), &opts)?;
         summary("etgl+εt", seed, &r, t.elapsed().as_secs_f64());
     }
     Ok(())

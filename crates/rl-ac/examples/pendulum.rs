@@ -5,7 +5,8 @@
 
 use std::time::Instant;
 
-use kestrel_ac::{StopAtReturn, ddpg, sac, sd3, td3};
+use kestrel_ac::{ddpg, sac, sd3, td3};
+use kestrel_core::StopAtReturn;
 use kestrel_core::{Callback, TrainOptions, TrainReport};
 
 fn run(algo: &str, seed: u64, steps: u64) -> Result<TrainReport, kestrel_ac::AcError> {
@@ -23,10 +24,10 @@ fn run(algo: &str, seed: u64, steps: u64) -> Result<TrainReport, kestrel_ac::AcE
         kestrel_classic::make_pendulum(),
     );
     Ok(match algo {
-        "td3" => td3::train_with_callbacks(&td3::Td3Config::fast(), e, v, &opts, cbs)?.1,
-        "sac" => sac::train_with_callbacks(&sac::SacConfig::fast(), e, v, &opts, cbs)?.1,
-        "sd3" => sd3::train_with_callbacks(&sd3::Sd3Config::fast(), e, v, &opts, cbs)?.1,
-        "ddpg" => ddpg::train_with_callbacks(&ddpg::DdpgConfig::fast(), e, v, &opts, cbs)?.1,
+        "td3" => kestrel_ac::train_with_callbacks(&td3::Td3Config::fast(), e, v, &opts, cbs)?.1,
+        "sac" => kestrel_ac::train_with_callbacks(&sac::SacConfig::fast(), e, v, &opts, cbs)?.1,
+        "sd3" => kestrel_ac::train_with_callbacks(&sd3::Sd3Config::fast(), e, v, &opts, cbs)?.1,
+        "ddpg" => kestrel_ac::train_with_callbacks(&ddpg::DdpgConfig::fast(), e, v, &opts, cbs)?.1,
         other => panic!("unknown algo {other}"),
     })
 }

@@ -10,7 +10,8 @@
 
 use std::time::Instant;
 
-use kestrel_ac::{StopAtReturn, td3};
+use kestrel_ac::td3;
+use kestrel_core::StopAtReturn;
 use kestrel_core::{Callback, TrainOptions, evaluate};
 
 fn main() -> Result<(), kestrel_ac::AcError> {
@@ -32,7 +33,7 @@ fn main() -> Result<(), kestrel_ac::AcError> {
         ..TrainOptions::default()
     };
     let t = Instant::now();
-    let (mut agent, _) = td3::train(&cfg, mk(), mk(), &opts)?;
+    let (mut agent, _) = kestrel_ac::train(&cfg, mk(), mk(), &opts)?;
     let wall = t.elapsed().as_secs_f64();
     let mut env = mk();
     let ev = evaluate(
@@ -62,7 +63,8 @@ fn main() -> Result<(), kestrel_ac::AcError> {
         let mut stop = StopAtReturn(-200.0);
         let cbs: &mut [&mut dyn Callback] = &mut [&mut stop];
         let t = Instant::now();
-        let (_, r) = td3::train_with_callbacks(&td3::Td3Config::fast(), mk(), mk(), &o, cbs)?;
+        let (_, r) =
+            kestrel_ac::train_with_callbacks(&td3::Td3Config::fast(), mk(), mk(), &o, cbs)?;
         let best = r.best_eval_return().unwrap_or(f64::NAN);
         println!(
             "| {seed} | {} | {} | {best:.1} | {:.2} |",

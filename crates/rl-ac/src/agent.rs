@@ -231,11 +231,11 @@ impl Agent {
     pub fn from_checkpoint(ck: &Checkpoint) -> Result<Self, AcError> {
         fn meta<'a>(ck: &'a Checkpoint, k: &str) -> Result<&'a str, AcError> {
             ck.metadata(k)
-                .ok_or_else(|| AcError::Checkpoint(format!("missing metadata `{k}`")))
+                .ok_or_else(|| crate::common::ck_msg(format!("missing metadata `{k}`")))
         }
         fn parse<T: serde::de::DeserializeOwned>(ck: &Checkpoint, k: &str) -> Result<T, AcError> {
             serde_json::from_str(meta(ck, k)?)
-                .map_err(|e| AcError::Checkpoint(format!("metadata `{k}`: {e}")))
+                .map_err(|e| crate::common::ck_msg(format!("metadata `{k}`: {e}")))
         }
         let algo = meta(ck, "kestrel_ac.algo")?.to_string();
         let obs_dim: usize = parse(ck, "kestrel_ac.obs_dim")?;
@@ -243,11 +243,11 @@ impl Agent {
         let critic_hidden: Vec<usize> = parse(ck, "kestrel_ac.critic_hidden")?;
         let scaler: ActionScaler = parse(ck, "kestrel_ac.scaler")?;
         let scaler = ActionScaler::new(scaler.low().to_vec(), scaler.high().to_vec())
-            .map_err(|e| AcError::Checkpoint(e.to_string()))?;
+            .map_err(|e| crate::common::ck_msg(e.to_string()))?;
         let noise: NoiseConfig = parse(ck, "kestrel_ac.noise")?;
         let ad = scaler.dim();
         if obs_dim == 0 {
-            return Err(AcError::Checkpoint("obs_dim is 0".into()));
+            return Err(crate::common::ck_msg("obs_dim is 0"));
         }
         let policy = match meta(ck, "kestrel_ac.kind")? {
             "deterministic" => {
@@ -276,7 +276,7 @@ impl Agent {
                 Policy::DoubleActor { actors, critics }
             }
             other => {
-                return Err(AcError::Checkpoint(format!(
+                return Err(crate::common::ck_msg(format!(
                     "unknown policy kind `{other}`"
                 )));
             }

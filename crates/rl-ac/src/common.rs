@@ -4,7 +4,7 @@
 //! dQ/da, target-network updates and the NaN/inf checks.
 
 use kestrel_core::harness::HarnessError;
-use kestrel_core::{EnvError, KRng, Space};
+use kestrel_core::{CheckpointError, ConfigError, EnvError, KRng, Space, TrainError, config};
 use kestrel_nn::{Activation, Layer, NnError, Param, Parameters, Sequential, Tensor};
 use kestrel_replay::ReplayError;
 use rand::Rng;
@@ -15,16 +15,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum AcError {
-    /// A config value is out of range.
-    #[error("invalid config: {field} = {value} ({reason})")]
-    Config {
-        /// The field.
-        field: &'static str,
-        /// The value, formatted.
-        value: String,
-        /// What the field requires.
-        reason: &'static str,
-    },
+    /// A config value is out of range, or a config file does not describe a config.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
     /// The env's action space is not a bounded box.
     #[error("the action space must be a bounded box: {0}")]
     ActionSpace(String),
@@ -51,9 +44,12 @@ pub enum AcError {
     /// The harness (run directory, evaluation) failed.
     #[error("harness: {0}")]
     Harness(#[from] HarnessError),
-    /// A checkpoint is missing a field or holds a bad value.
-    #[error("checkpoint: {0}")]
-    Checkpoint(String),
+    /// A checkpoint cannot be written, read or resumed (it keeps its cause).
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The shared training loop failed (an observation of the wrong length).
+    #[error(transparent)]
+    Train(TrainError),
     /// A run could not be brought back from its checkpoint (generator state, episode
     /// replay).
     #[error("resume: {0}")]
@@ -65,10 +61,29 @@ pub(crate) fn config_err(
     value: impl std::fmt::Debug,
     reason: &'static str,
 ) -> AcError {
-    AcError::Config {
-        field,
-        value: format!("{value:?}"),
-        reason,
+    AcError::Config(ConfigError::range(field, value, reason))
+}
+
+/// A checkpoint of this crate that holds a bad value (in the agent file).
+pub(crate) fn ck_msg(msg: impl Into<String>) -> AcError {
+    AcError::Checkpoint(CheckpointError::corrupt(
+        crate::offpolicy::AGENT_FILE,
+        msg.into(),
+    ))
+}
+
+/// The loop's errors in this crate's vocabulary: a config, checkpoint, env, harness or
+/// non-finite error keeps its own variant, whether the loop or the learner found it.
+impl From<TrainError> for AcError {
+    fn from(e: TrainError) -> Self {
+        match e {
+            TrainError::Config(c) => Self::Config(c),
+            TrainError::Checkpoint(c) => Self::Checkpoint(c),
+            TrainError::Env(e) => Self::Env(e),
+            TrainError::Harness(h) => Self::Harness(h),
+            TrainError::NonFinite { what, step } => Self::NonFinite { what, step },
+            other => Self::Train(other),
+        }
     }
 }
 
@@ -267,7 +282,7 @@ impl Noise {
     /// Restores [`Noise::state_bits`]; the length must match.
     pub(crate) fn set_state_bits(&mut self, bits: &[u32]) -> Result<(), AcError> {
         if bits.len() != self.state.len() {
-            return Err(AcError::Checkpoint(format!(
+            return Err(ck_msg(format!(
                 "noise state has {} elements, the action has {}",
                 bits.len(),
                 self.state.len()
@@ -505,20 +520,12 @@ impl BatchTensors {
 
 /// A checked positive learning rate.
 pub(crate) fn check_lr(field: &'static str, lr: f32) -> Result<(), AcError> {
-    if lr.is_finite() && lr > 0.0 {
-        Ok(())
-    } else {
-        Err(config_err(field, lr, "must be finite and > 0"))
-    }
+    Ok(config::positive(field, lr)?)
 }
 
 /// A checked τ in (0, 1].
 pub(crate) fn check_tau(tau: f32) -> Result<(), AcError> {
-    if tau > 0.0 && tau <= 1.0 {
-        Ok(())
-    } else {
-        Err(config_err("tau", tau, "must be in (0, 1]"))
-    }
+    Ok(config::unit_open("tau", tau)?)
 }
 
 #[cfg(test)]

@@ -16,6 +16,7 @@
 //! `Ddpg` with an [`ExplorationHook`] (crate-private) is what ETGL-DDPG builds on (same
 //! learner, other buffers and exploration).
 
+use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_core::{KRng, SeedStream};
 use kestrel_nn::{Adam, AdamConfig, Checkpoint, Parameters, Sequential, Tensor, loss};
 use kestrel_replay::Batch;
@@ -27,7 +28,8 @@ use crate::common::{
     check_lr, check_tau, check_value, config_err, init_last_layer_uniform, soft_update,
 };
 use crate::offpolicy::{
-    EnvDims, Learner, OffPolicyConfig, Setup, ck_err, entry_points, parse_meta, to_json,
+    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Setup, ck_err, parse_meta,
+    to_json,
 };
 
 /// DDPG hyper-parameters. `Default` is the paper's (Lillicrap et al. 2015, §7).
@@ -373,7 +375,15 @@ impl Learner for Ddpg {
 
 fn setup(config: &DdpgConfig, dims: &EnvDims, seeds: SeedStream) -> Result<Setup, AcError> {
     let learner = Ddpg::new(config, dims.obs_dim, dims.act_dim(), seeds)?;
-    Setup::uniform("ddpg", Box::new(learner), &config.off, config)
+    Setup::uniform("ddpg", Box::new(learner), &config.off)
 }
 
-entry_points!("DDPG", DdpgConfig, setup);
+/// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
+/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+impl<E: ContinuousEnv> BuildOffPolicy<E> for DdpgConfig {
+    type Algorithm = ActorCritic<Self>;
+
+    fn build(&self, env: &E, seeds: SeedStream) -> Result<ActorCritic<Self>, AcError> {
+        ActorCritic::build(self, setup, env, seeds)
+    }
+}

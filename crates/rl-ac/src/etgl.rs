@@ -43,13 +43,16 @@
 //! **εt-greedy** (optional, [`EtglConfig::search`]): the original ETGL paper's count-based
 //! exploration (Futuhi et al. 2024); see [`EpsTGreedy`].
 
+use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_core::{KRng, SeedStream};
 use kestrel_replay::{DualGoalConfig, NStep};
 use serde::{Deserialize, Serialize};
 
 use crate::common::{AcError, config_err};
 use crate::ddpg::{Ddpg, DdpgConfig, ExplorationHook};
-use crate::offpolicy::{EnvDims, OffPolicyConfig, ReplaySpec, Setup, entry_points, to_json};
+use crate::offpolicy::{
+    ActorCritic, ContinuousEnv, EnvDims, OffPolicyConfig, ReplaySpec, Setup, to_json,
+};
 
 /// Where the exploration's goal direction comes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -573,14 +576,13 @@ impl ExplorationHook for EtglExploration {
 
     fn set_state(&mut self, json: &str) -> Result<(), AcError> {
         let s: ExplorationState = serde_json::from_str(json)
-            .map_err(|e| AcError::Checkpoint(format!("ETGL exploration state: {e}")))?;
+            .map_err(|e| crate::common::ck_msg(format!("ETGL exploration state: {e}")))?;
         match (&mut self.search, s.search) {
             (Some(search), Some(st)) => search.s = st,
             (None, None) => {}
             _ => {
-                return Err(AcError::Checkpoint(
-                    "ETGL exploration state: εt-greedy on in one of config and checkpoint only"
-                        .into(),
+                return Err(crate::common::ck_msg(
+                    "ETGL exploration state: εt-greedy on in one of config and checkpoint only",
                 ));
             }
         }
@@ -605,11 +607,18 @@ fn setup(config: &EtglConfig, dims: &EnvDims, seeds: SeedStream) -> Result<Setup
         off: config.ddpg.off.clone(),
         replay: config.replay(),
         nstep: NStep::new(config.n_step.n(), config.ddpg.off.gamma)?,
-        config_json: to_json(config)?,
     })
 }
 
-entry_points!("ETGL-DDPG", EtglConfig, setup);
+/// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
+/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+impl<E: ContinuousEnv> BuildOffPolicy<E> for EtglConfig {
+    type Algorithm = ActorCritic<Self>;
+
+    fn build(&self, env: &E, seeds: SeedStream) -> Result<ActorCritic<Self>, AcError> {
+        ActorCritic::build(self, setup, env, seeds)
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -785,7 +794,7 @@ mod tests {
         let env = kestrel_classic::make_pendulum;
         let o = [0.5f32, 0.5, 1.0];
         let run = |c: EtglConfig| {
-            train(&small(c), env(), env(), &opts)
+            crate::train(&small(c), env(), env(), &opts)
                 .unwrap()
                 .0
                 .predict(&o)

@@ -16,11 +16,12 @@
 //! The env supplies the asymmetric reward; the learner only manages the buffers.
 
 use kestrel_core::SeedStream;
+use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_replay::{DualGoalConfig, NStep, PerConfig, SuccessSampling, Window};
 use serde::{Deserialize, Serialize};
 
 use crate::common::{AcError, config_err};
-use crate::offpolicy::{EnvDims, ReplaySpec, Setup, entry_points, to_json};
+use crate::offpolicy::{ActorCritic, ContinuousEnv, EnvDims, ReplaySpec, Setup};
 use crate::td3::{Td3, Td3Config};
 
 /// I-TD3 hyper-parameters. `Default` is docs/papers.md §1 (paper values).
@@ -84,11 +85,18 @@ fn setup(config: &Itd3Config, dims: &EnvDims, seeds: SeedStream) -> Result<Setup
         off: config.td3.off.clone(),
         replay: ReplaySpec::DualGoal(config.buffer()),
         nstep: NStep::new(1, config.td3.off.gamma)?,
-        config_json: to_json(config)?,
     })
 }
 
-entry_points!("I-TD3", Itd3Config, setup);
+/// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
+/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+impl<E: ContinuousEnv> BuildOffPolicy<E> for Itd3Config {
+    type Algorithm = ActorCritic<Self>;
+
+    fn build(&self, env: &E, seeds: SeedStream) -> Result<ActorCritic<Self>, AcError> {
+        ActorCritic::build(self, setup, env, seeds)
+    }
+}
 
 #[cfg(test)]
 mod tests {

@@ -18,6 +18,7 @@
 //! `g_j = −∂ min_i Q_i / ∂a_j` comes from the critic with the smaller value (dQ/da through
 //! kestrel-nn's input gradient), and `d log π/du_j = 2 tanh(u_j)`.
 
+use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_core::{KRng, SeedStream};
 use kestrel_nn::{Adam, AdamConfig, Checkpoint, Param, Parameters, Sequential, Tensor, loss};
 use kestrel_replay::Batch;
@@ -31,7 +32,7 @@ use crate::common::{
     check_value, config_err, head_mlp, soft_update,
 };
 use crate::offpolicy::{
-    EnvDims, Learner, OffPolicyConfig, Setup, ck_err, entry_points, parse_meta,
+    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Setup, ck_err, parse_meta,
 };
 
 /// SAC hyper-parameters. `Default` is the authors' (Haarnoja et al. 2018b, Table 1).
@@ -405,10 +406,18 @@ impl Learner for Sac {
 /// SAC evaluates with the tanh of the mean.
 fn setup(config: &SacConfig, dims: &EnvDims, seeds: SeedStream) -> Result<Setup, AcError> {
     let learner = Sac::new(config, dims.obs_dim, dims.act_dim(), seeds)?;
-    Setup::uniform("sac", Box::new(learner), &config.off, config)
+    Setup::uniform("sac", Box::new(learner), &config.off)
 }
 
-entry_points!("SAC", SacConfig, setup);
+/// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
+/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+impl<E: ContinuousEnv> BuildOffPolicy<E> for SacConfig {
+    type Algorithm = ActorCritic<Self>;
+
+    fn build(&self, env: &E, seeds: SeedStream) -> Result<ActorCritic<Self>, AcError> {
+        ActorCritic::build(self, setup, env, seeds)
+    }
+}
 
 #[cfg(test)]
 mod tests {

@@ -21,6 +21,7 @@
 //!
 //! Acting: the action of the actor whose own critic values it higher (authors' code).
 
+use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_core::{KRng, SeedStream};
 use kestrel_nn::{Adam, AdamConfig, Checkpoint, Parameters, Sequential, Tensor, loss};
 use kestrel_replay::Batch;
@@ -32,7 +33,8 @@ use crate::common::{
     check_lr, check_tau, check_value, clipped_normal, config_err, soft_update,
 };
 use crate::offpolicy::{
-    EnvDims, Learner, OffPolicyConfig, Setup, ck_err, entry_points, parse_meta, to_json,
+    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Setup, ck_err, parse_meta,
+    to_json,
 };
 
 /// Which target SD3 computes.
@@ -426,7 +428,7 @@ impl Learner for Sd3 {
         self.noise.set_state_bits(&bits)?;
         let next: usize = parse_meta(ck, "train.next_pair")?;
         if next > 1 {
-            return Err(AcError::Checkpoint(format!(
+            return Err(crate::common::ck_msg(format!(
                 "train.next_pair is {next}, not 0 or 1"
             )));
         }
@@ -441,10 +443,18 @@ fn setup(config: &Sd3Config, dims: &EnvDims, seeds: SeedStream) -> Result<Setup,
     let learner = Sd3::new(config, dims.obs_dim, dims.act_dim(), seeds)?;
     let mut off = config.off.clone();
     off.gradient_steps *= 2;
-    Setup::uniform("sd3", Box::new(learner), &off, config)
+    Setup::uniform("sd3", Box::new(learner), &off)
 }
 
-entry_points!("SD3", Sd3Config, setup);
+/// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
+/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+impl<E: ContinuousEnv> BuildOffPolicy<E> for Sd3Config {
+    type Algorithm = ActorCritic<Self>;
+
+    fn build(&self, env: &E, seeds: SeedStream) -> Result<ActorCritic<Self>, AcError> {
+        ActorCritic::build(self, setup, env, seeds)
+    }
+}
 
 #[cfg(test)]
 mod tests {

@@ -11,6 +11,7 @@
 //!   updates, with τ = 0.005.
 //! - Actor: `∇_φ J = mean ∇_a Q_1(s, a)|_{a=μ(s)} ∇_φ μ(s)` (Q_1 only).
 
+use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_core::{KRng, SeedStream};
 use kestrel_nn::{Adam, AdamConfig, Checkpoint, Parameters, Sequential, Tensor, loss};
 use kestrel_replay::Batch;
@@ -22,7 +23,8 @@ use crate::common::{
     check_lr, check_tau, check_value, clipped_normal, config_err, soft_update,
 };
 use crate::offpolicy::{
-    EnvDims, Learner, OffPolicyConfig, Setup, ck_err, entry_points, parse_meta, to_json,
+    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Setup, ck_err, parse_meta,
+    to_json,
 };
 
 /// TD3 hyper-parameters. `Default` is the paper's (Fujimoto et al. 2018, Table 3).
@@ -371,10 +373,18 @@ impl Td3Learner {
 
 fn setup(config: &Td3Config, dims: &EnvDims, seeds: SeedStream) -> Result<Setup, AcError> {
     let learner = Td3::new(config, dims.obs_dim, dims.act_dim(), seeds)?;
-    Setup::uniform("td3", Box::new(learner), &config.off, config)
+    Setup::uniform("td3", Box::new(learner), &config.off)
 }
 
-entry_points!("TD3", Td3Config, setup);
+/// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
+/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+impl<E: ContinuousEnv> BuildOffPolicy<E> for Td3Config {
+    type Algorithm = ActorCritic<Self>;
+
+    fn build(&self, env: &E, seeds: SeedStream) -> Result<ActorCritic<Self>, AcError> {
+        ActorCritic::build(self, setup, env, seeds)
+    }
+}
 
 #[cfg(test)]
 mod tests {
@@ -448,7 +458,10 @@ mod tests {
         c.off.gamma = 1.5;
         assert!(matches!(
             c.validate(),
-            Err(AcError::Config { field: "gamma", .. })
+            Err(AcError::Config(kestrel_core::ConfigError::Range {
+                field: "gamma",
+                ..
+            }))
         ));
     }
 }

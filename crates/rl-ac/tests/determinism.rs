@@ -31,9 +31,9 @@ fn small<T>(
 fn td3_runs_are_bit_identical_under_a_seed() {
     let cfg = small(|_| {}, td3::Td3Config::fast(), |c| &mut c.off);
     let env = kestrel_classic::make_pendulum;
-    let (mut a1, r1) = td3::train(&cfg, env(), env(), &opts(3)).unwrap();
-    let (mut a2, r2) = td3::train(&cfg, env(), env(), &opts(3)).unwrap();
-    let (_, r3) = td3::train(&cfg, env(), env(), &opts(4)).unwrap();
+    let (mut a1, r1) = kestrel_ac::train(&cfg, env(), env(), &opts(3)).unwrap();
+    let (mut a2, r2) = kestrel_ac::train(&cfg, env(), env(), &opts(3)).unwrap();
+    let (_, r3) = kestrel_ac::train(&cfg, env(), env(), &opts(4)).unwrap();
     assert_eq!(
         r1.episodes_log.iter().map(|e| e.ret).collect::<Vec<_>>(),
         r2.episodes_log.iter().map(|e| e.ret).collect::<Vec<_>>()
@@ -48,18 +48,18 @@ fn td3_runs_are_bit_identical_under_a_seed() {
 fn sac_and_itd3_and_etgl_are_deterministic() {
     let env = kestrel_classic::make_pendulum;
     let s = small(|_| {}, sac::SacConfig::fast(), |c| &mut c.off);
-    let a = sac::train(&s, env(), env(), &opts(1)).unwrap().1;
-    let b = sac::train(&s, env(), env(), &opts(1)).unwrap().1;
+    let a = kestrel_ac::train(&s, env(), env(), &opts(1)).unwrap().1;
+    let b = kestrel_ac::train(&s, env(), env(), &opts(1)).unwrap().1;
     assert_eq!(a.evals[0].returns, b.evals[0].returns);
     let mut i = itd3::Itd3Config::default();
     i.td3 = small(|_| {}, td3::Td3Config::fast(), |c| &mut c.off);
-    let a = itd3::train(&i, env(), env(), &opts(1)).unwrap().1;
-    let b = itd3::train(&i, env(), env(), &opts(1)).unwrap().1;
+    let a = kestrel_ac::train(&i, env(), env(), &opts(1)).unwrap().1;
+    let b = kestrel_ac::train(&i, env(), env(), &opts(1)).unwrap().1;
     assert_eq!(a.evals[0].returns, b.evals[0].returns);
     let mut e = etgl::EtglConfig::fast();
     e.ddpg.off = small(|_| {}, e.ddpg.off.clone(), |c| c);
-    let a = etgl::train(&e, env(), env(), &opts(1)).unwrap().1;
-    let b = etgl::train(&e, env(), env(), &opts(1)).unwrap().1;
+    let a = kestrel_ac::train(&e, env(), env(), &opts(1)).unwrap().1;
+    let b = kestrel_ac::train(&e, env(), env(), &opts(1)).unwrap().1;
     assert_eq!(a.evals[0].returns, b.evals[0].returns);
 }
 
@@ -72,7 +72,7 @@ fn run_dir_gets_logs_and_a_loadable_checkpoint() {
         ..opts(0)
     };
     let env = kestrel_classic::make_pendulum;
-    let (mut agent, _) = td3::train(&cfg, env(), env(), &o).unwrap();
+    let (mut agent, _) = kestrel_ac::train(&cfg, env(), env(), &o).unwrap();
     let root = dir.path().join("run");
     assert!(root.join("config.toml").is_file());
     assert!(
@@ -92,7 +92,7 @@ fn bad_input_is_an_error_not_a_panic() {
     let env = kestrel_classic::make_pendulum;
     let mut cfg = td3::Td3Config::fast();
     cfg.off.batch_size = 0;
-    assert!(td3::train(&cfg, env(), env(), &opts(0)).is_err());
+    assert!(kestrel_ac::train(&cfg, env(), env(), &opts(0)).is_err());
     // A discrete action space is rejected.
     let mk = || {
         D(
@@ -100,7 +100,7 @@ fn bad_input_is_an_error_not_a_panic() {
             kestrel_core::Space::Discrete(2),
         )
     };
-    let err = td3::train(&td3::Td3Config::fast(), mk(), mk(), &opts(0)).unwrap_err();
+    let err = kestrel_ac::train(&td3::Td3Config::fast(), mk(), mk(), &opts(0)).unwrap_err();
     assert!(err.to_string().contains("box"), "{err}");
 }
 

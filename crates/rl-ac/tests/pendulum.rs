@@ -4,7 +4,8 @@
 //! DDPG on one seed each, to fit the crate's test budget. All seeds of all four are recorded
 //! by `examples/pendulum.rs` (see the crate README).
 
-use kestrel_ac::{StopAtReturn, ddpg, sac, sd3, td3};
+use kestrel_ac::{ddpg, sac, sd3, td3};
+use kestrel_core::StopAtReturn;
 use kestrel_core::{Callback, TrainOptions, TrainReport};
 
 const THRESHOLD: f64 = -200.0;
@@ -27,13 +28,18 @@ fn run(algo: &str, seed: u64) -> TrainReport {
         kestrel_classic::make_pendulum(),
     );
     let o = opts(seed);
-    let r = match algo {
-        "td3" => td3::train_with_callbacks(&td3::Td3Config::fast(), e, v, &o, cbs).map(|x| x.1),
-        "sac" => sac::train_with_callbacks(&sac::SacConfig::fast(), e, v, &o, cbs).map(|x| x.1),
-        "sd3" => sd3::train_with_callbacks(&sd3::Sd3Config::fast(), e, v, &o, cbs).map(|x| x.1),
-        "ddpg" => ddpg::train_with_callbacks(&ddpg::DdpgConfig::fast(), e, v, &o, cbs).map(|x| x.1),
-        _ => unreachable!(),
-    };
+    let r =
+        match algo {
+            "td3" => kestrel_ac::train_with_callbacks(&td3::Td3Config::fast(), e, v, &o, cbs)
+                .map(|x| x.1),
+            "sac" => kestrel_ac::train_with_callbacks(&sac::SacConfig::fast(), e, v, &o, cbs)
+                .map(|x| x.1),
+            "sd3" => kestrel_ac::train_with_callbacks(&sd3::Sd3Config::fast(), e, v, &o, cbs)
+                .map(|x| x.1),
+            "ddpg" => kestrel_ac::train_with_callbacks(&ddpg::DdpgConfig::fast(), e, v, &o, cbs)
+                .map(|x| x.1),
+            _ => unreachable!(),
+        };
     r.unwrap()
 }
 

@@ -191,14 +191,52 @@ where
     E: Env + ?Sized,
     F: FnMut(&E::Obs) -> E::Action,
 {
+    try_evaluate(
+        env,
+        |o| Ok::<_, std::convert::Infallible>(policy(o)),
+        episodes,
+        seed,
+        step,
+    )
+    .map_err(|e| match e {
+        EvalError::Env(e) => HarnessError::Env(e),
+        EvalError::Policy(never) => match never {},
+    })
+}
+
+/// Why [`try_evaluate`] stopped.
+#[derive(Debug)]
+pub enum EvalError<X> {
+    /// The policy failed (the evaluation stops at the first failure).
+    Policy(X),
+    /// The env failed.
+    Env(EnvError),
+}
+
+/// [`evaluate`] with a policy that may fail: the first failure ends the evaluation and is
+/// returned.
+pub fn try_evaluate<E, F, X>(
+    env: &mut E,
+    mut policy: F,
+    episodes: usize,
+    seed: u64,
+    step: u64,
+) -> Result<EvalRecord, EvalError<X>>
+where
+    E: Env + ?Sized,
+    F: FnMut(&E::Obs) -> Result<E::Action, X>,
+{
     let mut returns = Vec::with_capacity(episodes);
     let mut lengths = Vec::with_capacity(episodes);
     let mut successes = Vec::new();
     for k in 0..episodes {
-        let (mut obs, _) = env.reset(Some(seed.wrapping_add(k as u64)))?;
+        let (mut obs, _) = env
+            .reset(Some(seed.wrapping_add(k as u64)))
+            .map_err(EvalError::Env)?;
         let (mut ret, mut len) = (0.0, 0.0);
         loop {
-            let s = env.step(&policy(&obs))?;
+            let a = policy(&obs).map_err(EvalError::Policy)?;
+            let s = env.step(&a).map_err(EvalError::Env)?;
             ret += s.reward;
             len += 1.0;
             if s.done() {
@@ -354,6 +392,20 @@ impl Callback for EarlyStopping {
             self.since_best += 1;
         }
         if r.step >= self.min_steps && self.since_best >= self.patience {
+            Control::Stop
+        } else {
+            Control::Continue
+        }
+    }
+}
+
+/// Stops training at the first evaluation whose mean return reaches the threshold.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopAtReturn(pub f64);
+
+impl Callback for StopAtReturn {
+    fn on_eval(&mut self, r: &EvalRecord) -> Control {
+        if r.mean_return >= self.0 {
             Control::Stop
         } else {
             Control::Continue

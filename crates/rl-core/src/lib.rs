@@ -52,9 +52,12 @@
 #![warn(missing_docs)]
 
 pub mod check;
+pub mod checkpoint;
+pub mod config;
 pub mod env;
 pub mod error;
 pub mod harness;
+pub mod offpolicy;
 pub mod resume;
 pub mod seed;
 pub mod space;
@@ -63,10 +66,14 @@ pub mod vector;
 pub mod wrappers;
 
 pub use check::{CheckError, CheckReport, check_env};
+pub use checkpoint::{CheckpointError, RunCheckpoint, RunEnvelope, fnv1a};
+pub use config::ConfigError;
 pub use env::{DynContinuousEnv, DynDiscreteEnv, Env, Info, Step};
 pub use error::{EnvError, Result};
 pub use harness::{
-    Callback, Control, EpisodeRecord, EvalRecord, RunDir, TrainOptions, TrainReport, evaluate,
+    Callback, Control, EpisodeRecord, EvalRecord, RunDir, StopAtReturn, TrainOptions, TrainReport,
+    evaluate,
 };
+pub use offpolicy::{OffPolicyAlgorithm, OffPolicyLoop, TrainError};
 pub use seed::{KRng, SeedStream};
 pub use space::{BoxSpace, ObsLayout, Space, SpaceValue};

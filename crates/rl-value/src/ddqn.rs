@@ -11,10 +11,9 @@
 //! is DQN's ([`crate::dqn`]); the target rule is the only difference
 //! ([`TargetRule::Double`]).
 
-use kestrel_core::{Env, TrainOptions, TrainReport};
 use kestrel_nn::Tensor;
 
-use crate::dqn::{self, DqnAgent, DqnConfig, TargetRule, check_target_inputs};
+use crate::dqn::{DqnConfig, TargetRule, check_target_inputs};
 use crate::error::ValueError;
 
 /// The Double-DQN target (van Hasselt et al. 2016, eq. 4), one per row:
@@ -43,17 +42,4 @@ pub fn config(config: &DqnConfig) -> DqnConfig {
     let mut c = config.clone();
     c.target = TargetRule::Double;
     c
-}
-
-/// Trains Double DQN: [`dqn::train`] with `config.target` set to [`TargetRule::Double`].
-pub fn train<E>(
-    config: &DqnConfig,
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-) -> Result<(DqnAgent, TrainReport), ValueError>
-where
-    E: Env<Obs = Vec<f32>, Action = usize>,
-{
-    dqn::train(&self::config(config), env, eval_env, opts)
 }

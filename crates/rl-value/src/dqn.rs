@@ -21,14 +21,14 @@
 //! from the last observation (gymnasium semantics).
 
 use std::path::Path;
-use std::time::Instant;
 
+use kestrel_core::checkpoint::{CheckpointError, RunCheckpoint};
 use kestrel_core::harness::{EarlyStopping, atomic_write};
-use kestrel_core::resume::{EpisodeCursor, RngState, RunLog};
-use kestrel_core::{
-    Callback, Control, Env, EpisodeRecord, EvalRecord, KRng, RunDir, SeedStream, Space,
-    TrainOptions, TrainReport, evaluate,
+use kestrel_core::offpolicy::{
+    BuildOffPolicy, Experience, OffPolicyAlgorithm, OffPolicyLoop, Schedule, Tick,
 };
+use kestrel_core::resume::RngState;
+use kestrel_core::{Env, KRng, SeedStream, Space};
 use kestrel_nn::{
     Adam, AdamConfig, Checkpoint, Parameters, Tensor, clip_grad_norm, hard_update, loss,
     polyak_update,
@@ -763,16 +763,17 @@ impl DqnAgent {
 
     fn from_checkpoint(ck: &Checkpoint) -> Result<Self, ValueError> {
         if ck.metadata("format") != Some("kestrel-value/dqn/1") {
-            return Err(ValueError::Checkpoint(format!(
-                "format is {:?}, expected \"kestrel-value/dqn/1\"",
-                ck.metadata("format")
-            )));
+            return Err(CheckpointError::FormatChanged {
+                found: format!(
+                    "{:?} (expected \"kestrel-value/dqn/1\")",
+                    ck.metadata("format")
+                ),
+            }
+            .into());
         }
         let config: DqnConfig = parse_meta(ck, "config")?;
         let layout: ObsLayout = parse_meta(ck, "layout")?;
-        let n: usize = meta(ck, "n_actions")?
-            .parse()
-            .map_err(|e| ValueError::Checkpoint(format!("n_actions: {e}")))?;
+        let n: usize = parse_meta(ck, "n_actions")?;
         let rng: RngState = parse_meta(ck, "rng")?;
         let q = QNetwork::new(&layout, n, &config.net, 0)?;
         let mut agent = Self::from_network(&config, q, 0)?;
@@ -805,17 +806,15 @@ fn check_finite(t: &Tensor, what: &'static str, step: u64) -> Result<(), ValueEr
 }
 
 fn json(v: &impl Serialize) -> Result<String, ValueError> {
-    serde_json::to_string(v).map_err(|e| ValueError::Checkpoint(e.to_string()))
-}
-
-fn meta<'a>(ck: &'a Checkpoint, key: &str) -> Result<&'a str, ValueError> {
-    ck.metadata(key)
-        .ok_or_else(|| ValueError::Checkpoint(format!("missing metadata `{key}`")))
+    serde_json::to_string(v).map_err(|e| CheckpointError::corrupt(AGENT_FILE, e).into())
 }
 
 fn parse_meta<T: serde::de::DeserializeOwned>(ck: &Checkpoint, key: &str) -> Result<T, ValueError> {
-    serde_json::from_str(meta(ck, key)?)
-        .map_err(|e| ValueError::Checkpoint(format!("metadata `{key}`: {e}")))
+    Ok(kestrel_core::offpolicy::parse_json(
+        AGENT_FILE,
+        key,
+        ck.metadata(key),
+    )?)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -877,512 +876,208 @@ impl Replay {
         }
     }
 
-    fn from_bytes(bytes: &[u8], per: bool) -> Result<Self, ValueError> {
-        Ok(if per {
-            Self::Per(Prioritized::from_bytes(bytes)?)
-        } else {
-            Self::Uniform(Uniform::from_bytes(bytes)?)
+    /// A buffer of the same kind as `self`, from [`Replay::to_bytes`].
+    fn decode_like(&self, bytes: &[u8]) -> Result<Self, ValueError> {
+        let bad = |e| ValueError::Checkpoint(CheckpointError::corrupt(REPLAY_FILE, e));
+        Ok(match self {
+            Self::Per(_) => Self::Per(Prioritized::from_bytes(bytes).map_err(bad)?),
+            Self::Uniform(_) => Self::Uniform(Uniform::from_bytes(bytes).map_err(bad)?),
         })
     }
 }
 
 // ---------------------------------------------------------------------------------------
-// Training loop
+// DQN in the shared off-policy loop
 // ---------------------------------------------------------------------------------------
 
-/// The full state of a training run: agent, replay, RNGs, the env's current episode and the
-/// logs. [`DqnTrainer::checkpoint_bytes`] / [`DqnTrainer::restore`] resume it bit-exactly.
-///
-/// Episode `k` of the training env is reset with seed `seed("env") + k`, so a resumed run
-/// restores the env by resetting the current episode's seed and replaying its actions
-/// (every Kestrel env is deterministic under a seed; a mismatch is reported as an error).
-/// Every evaluation plays `eval_episodes` episodes seeded `seed("eval") + j`.
-#[derive(Debug)]
-pub struct DqnTrainer<E> {
+/// The parts of a DQN run checkpoint inside `checkpoint/`: the agent (networks, Adam,
+/// config, exploration RNG; loadable by [`DqnAgent::load`]) ...
+pub const AGENT_FILE: &str = "agent.safetensors";
+/// ... and the replay buffer (kestrel-replay's checksummed dump).
+pub const REPLAY_FILE: &str = "replay.bin";
+
+/// DQN as the shared loop ([`OffPolicyLoop`]) runs it: the agent, its replay buffer, the
+/// minibatch and the sampling stream (`"replay-sample"`).
+#[derive(Debug, Clone)]
+pub struct Dqn {
     agent: DqnAgent,
     replay: Replay,
     batch: Batch,
     td: Vec<f32>,
-    env: E,
-    eval_env: E,
-    opts: TrainOptions,
-    seeds: SeedStream,
     sample_rng: KRng,
-    early: Option<EarlyStopping>,
-    run: Option<RunDir>,
-    start: Instant,
-    wall_offset: f64,
-    obs: Vec<f32>,
-    s: Progress,
+    last_loss: f32,
 }
 
-/// Loop counters, the current episode and the logs (serialized in checkpoints; floats as
-/// bits so that the round trip is exact).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-struct Progress {
-    step: u64,
-    grad_steps: u64,
-    cursor: EpisodeCursor<usize>,
-    stopped_early: bool,
-    last_loss_bits: u32,
-    log: RunLog,
-}
+/// A DQN training run: the shared loop over [`Dqn`].
+pub type DqnTrainer<E> = OffPolicyLoop<Dqn, E>;
 
-/// A checkpoint of a whole run, as bytes: the agent (safetensors) and the replay buffer.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct RunCheckpoint {
-    /// The agent plus the loop state, a safetensors file.
-    pub agent: Vec<u8>,
-    /// The replay buffer's binary dump.
-    pub replay: Vec<u8>,
-}
-
-/// File names of a run checkpoint inside `RunDir`'s `checkpoint/` folder.
-pub const AGENT_FILE: &str = "agent.safetensors";
-/// See [`AGENT_FILE`].
-pub const REPLAY_FILE: &str = "replay.bin";
-
-impl<E> DqnTrainer<E>
-where
-    E: Env<Obs = Vec<f32>, Action = usize>,
-{
-    /// Sets up a run: builds the agent from the env's spaces, the replay buffer, and (with
-    /// `opts.run_dir`) the run directory with `config.toml`; resets the env.
+impl Dqn {
+    /// DQN for an env with these spaces, seeded from `seeds` (network init and exploration
+    /// from `seeds.root()` as [`DqnAgent::new`] splits them; sampling from `"replay-sample"`).
     pub fn new(
         config: &DqnConfig,
-        env: E,
-        eval_env: E,
-        opts: &TrainOptions,
+        observation_space: &Space,
+        action_space: &Space,
+        seeds: SeedStream,
     ) -> Result<Self, ValueError> {
-        let agent = DqnAgent::new(
-            config,
-            env.observation_space(),
-            env.action_space(),
-            opts.seed,
-        )?;
-        let run = match &opts.run_dir {
-            Some(dir) => Some(RunDir::create(dir, config)?),
-            None => None,
-        };
+        let agent = DqnAgent::new(config, observation_space, action_space, seeds.root())?;
         let replay = Replay::new(config, agent.obs_dim())?;
-        let mut t = Self::assemble(agent, replay, env, eval_env, opts, run);
-        t.obs = t.reset_env()?;
-        Ok(t)
-    }
-
-    fn assemble(
-        agent: DqnAgent,
-        replay: Replay,
-        env: E,
-        eval_env: E,
-        opts: &TrainOptions,
-        run: Option<RunDir>,
-    ) -> Self {
-        let seeds = SeedStream::new(opts.seed);
-        let config = agent.config().clone();
-        Self {
+        Ok(Self {
             batch: Batch::new(config.batch_size, agent.obs_dim(), 1),
             td: Vec::with_capacity(config.batch_size),
-            agent,
             replay,
-            env,
-            eval_env,
-            opts: opts.clone(),
-            seeds,
+            agent,
             sample_rng: seeds.rng("replay-sample"),
-            early: config
-                .early_stop
-                .map(|e| EarlyStopping::new(e.patience, e.min_steps)),
-            run,
-            start: Instant::now(),
-            wall_offset: 0.0,
-            obs: Vec::new(),
-            s: Progress {
-                step: 0,
-                grad_steps: 0,
-                cursor: EpisodeCursor::new(),
-                stopped_early: false,
-                last_loss_bits: f32::NAN.to_bits(),
-                log: RunLog::new(),
-            },
-        }
-    }
-
-    fn env_seed(&self, episode: u64) -> u64 {
-        self.seeds.seed("env").wrapping_add(episode)
-    }
-
-    fn reset_env(&mut self) -> Result<Vec<f32>, ValueError> {
-        let (obs, _) = self
-            .env
-            .reset(Some(self.env_seed(self.s.cursor.episode())))?;
-        if obs.len() != self.agent.obs_dim() {
-            return Err(ValueError::ObsShape {
-                expected: self.agent.obs_dim(),
-                got: obs.len(),
-            });
-        }
-        Ok(obs)
-    }
-
-    /// The agent.
-    pub fn agent(&self) -> &DqnAgent {
-        &self.agent
-    }
-
-    /// Env steps taken so far.
-    pub fn steps(&self) -> u64 {
-        self.s.step
-    }
-
-    /// Gradient steps taken so far.
-    pub fn gradient_steps(&self) -> u64 {
-        self.s.grad_steps
-    }
-
-    /// Trains until `opts.total_steps` env steps, or until a callback or early stopping
-    /// says stop.
-    pub fn run(&mut self, callbacks: &mut [&mut dyn Callback]) -> Result<(), ValueError> {
-        self.run_until(self.opts.total_steps, callbacks)
-    }
-
-    /// Trains until `limit` env steps (at most `opts.total_steps`; the ε schedule always
-    /// refers to `opts.total_steps`), or until a callback or early stopping says stop.
-    pub fn run_until(
-        &mut self,
-        limit: u64,
-        callbacks: &mut [&mut dyn Callback],
-    ) -> Result<(), ValueError> {
-        let limit = limit.min(self.opts.total_steps);
-        let cfg = self.agent.config().clone();
-        let mut obs = std::mem::take(&mut self.obs);
-        while self.s.step < limit && !self.s.stopped_early {
-            // Act: uniformly random before learning starts, then ε-greedy.
-            let action = if self.s.step < cfg.learning_starts {
-                self.agent.random_action()
-            } else {
-                let eps = cfg.exploration.value(self.s.step, self.opts.total_steps);
-                self.agent.act(&obs, eps)?
-            };
-            let st = self.env.step(&action)?;
-            self.replay.push(&Transition {
-                obs: &obs,
-                action: &[action as f32],
-                reward: st.reward as f32,
-                next_obs: &st.obs,
-                terminated: st.terminated,
-                truncated: st.truncated,
-            })?;
-            self.s.step += 1;
-            let step = self.s.step;
-            self.s.cursor.record_step(&action, st.reward);
-            let mut stop = false;
-            if st.done() {
-                let episode = self.s.cursor.episode();
-                let (ret, length) = self.s.cursor.end_episode();
-                let rec = EpisodeRecord {
-                    step,
-                    episode,
-                    ret,
-                    length,
-                    success: st.info.success(),
-                    wall_time: self.wall(),
-                };
-                if let Some(run) = &mut self.run {
-                    run.log_episode(&rec)?;
-                }
-                for cb in callbacks.iter_mut() {
-                    stop |= cb.on_episode(&rec) == Control::Stop;
-                }
-                self.s.log.push_episode(&rec);
-                obs = self.reset_env()?;
-            } else {
-                obs = st.obs;
-            }
-
-            // Learn: every `train_freq` steps after `learning_starts`, `gradient_steps` times.
-            if step > cfg.learning_starts
-                && step.is_multiple_of(cfg.train_freq)
-                && self.replay.len() > 0
-            {
-                for _ in 0..cfg.gradient_steps {
-                    self.replay
-                        .sample_into(&mut self.batch, &mut self.sample_rng)?;
-                    let stats = self.agent.update(&self.batch, &mut self.td, step)?;
-                    self.replay.update_priorities(&self.batch, &self.td)?;
-                    self.s.last_loss_bits = stats.loss.to_bits();
-                    self.s.grad_steps += 1;
-                }
-            }
-            let every = match cfg.target_update {
-                TargetUpdate::Hard { every } | TargetUpdate::Polyak { every, .. } => every,
-            };
-            if step.is_multiple_of(every) {
-                self.agent.update_target()?;
-            }
-
-            // Evaluate (greedy), log, early-stop.
-            if self.opts.eval_every > 0 && step.is_multiple_of(self.opts.eval_every) {
-                let rec = self.evaluate_now(step)?;
-                if let Some(run) = &mut self.run {
-                    run.log_eval(&rec)?;
-                }
-                if self.opts.verbose {
-                    // No loss exists before the first update (learning_starts).
-                    let loss = f32::from_bits(self.s.last_loss_bits);
-                    let loss = if loss.is_nan() {
-                        "-".to_string()
-                    } else {
-                        format!("{loss:.4}")
-                    };
-                    println!(
-                        "step {step:>8}  eval return {:>9.2} ± {:<8.2} len {:>6.1}{}  loss {}  eps {:.3}",
-                        rec.mean_return,
-                        rec.std_return,
-                        rec.mean_length,
-                        rec.success_rate
-                            .map_or_else(String::new, |s| format!("  success {:.0}%", 100.0 * s)),
-                        loss,
-                        cfg.exploration.value(step, self.opts.total_steps),
-                    );
-                }
-                for cb in callbacks.iter_mut() {
-                    stop |= cb.on_eval(&rec) == Control::Stop;
-                }
-                if let Some(es) = &mut self.early {
-                    stop |= es.on_eval(&rec) == Control::Stop;
-                }
-                self.s.log.push_eval(&rec);
-            }
-            for cb in callbacks.iter_mut() {
-                stop |= cb.on_step(step) == Control::Stop;
-            }
-            if stop {
-                self.s.stopped_early = true;
-            }
-            if self.opts.checkpoint_every > 0
-                && step.is_multiple_of(self.opts.checkpoint_every)
-                && self.run.is_some()
-            {
-                self.obs.clone_from(&obs);
-                self.write_checkpoint()?;
-            }
-        }
-        self.obs = obs;
-        Ok(())
-    }
-
-    fn wall(&self) -> f64 {
-        self.wall_offset + self.start.elapsed().as_secs_f64()
-    }
-
-    fn evaluate_now(&mut self, step: u64) -> Result<EvalRecord, ValueError> {
-        let agent = &mut self.agent;
-        let mut err = None;
-        let rec = evaluate(
-            &mut self.eval_env,
-            |o: &Vec<f32>| {
-                agent.predict(o).unwrap_or_else(|e| {
-                    err.get_or_insert(e);
-                    0
-                })
-            },
-            self.opts.eval_episodes,
-            self.seeds.seed("eval"),
-            step,
-        )?;
-        match err {
-            Some(e) => Err(e),
-            None => Ok(rec),
-        }
-    }
-
-    /// What the run has done so far.
-    pub fn report(&self) -> TrainReport {
-        TrainReport {
-            steps: self.s.step,
-            episodes: self.s.cursor.episode(),
-            evals: self.s.log.evals(),
-            episodes_log: self.s.log.episodes(),
-            wall_time: self.wall(),
-            stopped_early: self.s.stopped_early,
-        }
-    }
-
-    /// Ends the run: writes the final checkpoint (with a run directory) and returns the
-    /// agent and the report.
-    pub fn finish(self) -> Result<(DqnAgent, TrainReport), ValueError> {
-        if self.run.is_some() {
-            self.write_checkpoint()?;
-        }
-        let report = self.report();
-        Ok((self.agent, report))
-    }
-
-    /// The whole run state as bytes (agent + loop state, replay buffer).
-    pub fn checkpoint_bytes(&self) -> Result<RunCheckpoint, ValueError> {
-        let mut ck = self.agent.to_checkpoint()?;
-        let mut progress = self.s.clone();
-        progress.cursor.set_obs(&self.obs);
-        ck.set_metadata("progress", json(&progress)?);
-        ck.set_metadata("sample_rng", json(&RngState::of(&self.sample_rng))?);
-        ck.set_metadata("wall_time", self.wall().to_string());
-        ck.set_metadata(
-            "per",
-            if self.agent.config.per.is_some() {
-                "1"
-            } else {
-                "0"
-            },
-        );
-        ck.set_metadata("replay_len", self.replay.len().to_string());
-        Ok(RunCheckpoint {
-            agent: ck.to_bytes()?,
-            replay: self.replay.to_bytes(),
+            last_loss: f32::NAN,
         })
     }
 
-    /// Writes the run checkpoint into the run directory (`checkpoint/replay.bin`, then
-    /// `checkpoint/agent.safetensors`, each atomically).
-    pub fn write_checkpoint(&self) -> Result<(), ValueError> {
-        let Some(run) = &self.run else {
-            return Err(ValueError::Checkpoint(
-                "no run directory (TrainOptions::run_dir) to write to".into(),
-            ));
-        };
-        let ck = self.checkpoint_bytes()?;
-        run.write_checkpoint(REPLAY_FILE, &ck.replay)?;
-        run.write_checkpoint(AGENT_FILE, &ck.agent)?;
+    /// The agent.
+    pub fn dqn_agent(&self) -> &DqnAgent {
+        &self.agent
+    }
+}
+
+impl<E: Env<Obs = Vec<f32>, Action = usize>> BuildOffPolicy<E> for DqnConfig {
+    type Algorithm = Dqn;
+
+    fn build(&self, env: &E, seeds: SeedStream) -> Result<Dqn, ValueError> {
+        Dqn::new(self, env.observation_space(), env.action_space(), seeds)
+    }
+}
+
+impl OffPolicyAlgorithm for Dqn {
+    type Action = usize;
+    type Agent = DqnAgent;
+    type Config = DqnConfig;
+    type Error = ValueError;
+
+    fn name(&self) -> &'static str {
+        match self.agent.config.target {
+            TargetRule::Dqn => "dqn",
+            TargetRule::Double => "ddqn",
+        }
+    }
+
+    fn config(&self) -> &DqnConfig {
+        &self.agent.config
+    }
+
+    fn schedule(&self) -> Schedule {
+        let c = &self.agent.config;
+        Schedule {
+            learning_starts: c.learning_starts,
+            train_freq: c.train_freq,
+            gradient_steps: c.gradient_steps,
+        }
+    }
+
+    /// Uniformly random before learning starts, then ε-greedy with ε at the step before.
+    fn act(&mut self, obs: &[f32], tick: Tick) -> Result<usize, ValueError> {
+        if tick.warmup {
+            Ok(self.agent.random_action())
+        } else {
+            let eps = self
+                .agent
+                .config
+                .exploration
+                .value(tick.step - 1, tick.total_steps);
+            self.agent.act(obs, eps)
+        }
+    }
+
+    fn greedy(&mut self, obs: &[f32]) -> Result<usize, ValueError> {
+        self.agent.predict(obs)
+    }
+
+    fn observe(&mut self, e: &Experience<'_, usize>) -> Result<(), ValueError> {
+        self.replay.push(&Transition {
+            obs: e.obs,
+            action: &[*e.action as f32],
+            reward: e.reward as f32,
+            next_obs: e.next_obs,
+            terminated: e.terminated,
+            truncated: e.truncated,
+        })
+    }
+
+    fn end_episode(&mut self, _success: Option<bool>) {}
+
+    fn ready(&self) -> bool {
+        self.replay.len() > 0
+    }
+
+    /// One gradient step on a sampled minibatch, then PER's priority update.
+    fn learn(&mut self, step: u64) -> Result<(), ValueError> {
+        self.replay
+            .sample_into(&mut self.batch, &mut self.sample_rng)?;
+        let stats = self.agent.update(&self.batch, &mut self.td, step)?;
+        self.replay.update_priorities(&self.batch, &self.td)?;
+        self.last_loss = stats.loss;
         Ok(())
     }
 
-    /// Rebuilds a run from a checkpoint, with fresh envs of the same kind. `opts` must have
-    /// the same seed and total steps as the original run; its `run_dir` (if any) is
-    /// reopened for appending.
-    pub fn restore(
-        ck: &RunCheckpoint,
-        env: E,
-        eval_env: E,
-        opts: &TrainOptions,
-    ) -> Result<Self, ValueError> {
-        let c = Checkpoint::from_bytes(&ck.agent)?;
-        let agent = DqnAgent::from_checkpoint(&c)?;
-        let progress: Progress = parse_meta(&c, "progress")?;
-        let sample_rng: RngState = parse_meta(&c, "sample_rng")?;
-        let wall: f64 = meta(&c, "wall_time")?.parse().unwrap_or(0.0);
-        let per = meta(&c, "per")? == "1";
-        let replay = Replay::from_bytes(&ck.replay, per)?;
-        if meta(&c, "replay_len")? != replay.len().to_string() {
-            return Err(ValueError::Checkpoint(
-                "the replay file does not belong to this agent checkpoint".into(),
-            ));
-        }
-        if env.observation_space().flat_dim() != agent.obs_dim()
-            || env.action_space().as_discrete() != Some(agent.n_actions())
-        {
-            return Err(ValueError::Checkpoint(
-                "the env's spaces do not match the checkpoint's networks".into(),
-            ));
-        }
-        let run = match &opts.run_dir {
-            Some(dir) => Some(RunDir::resume_at(dir, progress.step)?),
-            None => None,
+    /// θ⁻ follows θ every `target_update.every` env steps.
+    fn after_step(&mut self, step: u64) -> Result<(), ValueError> {
+        let every = match self.agent.config.target_update {
+            TargetUpdate::Hard { every } | TargetUpdate::Polyak { every, .. } => every,
         };
-        let mut t = Self::assemble(agent, replay, env, eval_env, opts, run);
-        t.sample_rng = sample_rng.restore()?;
-        t.wall_offset = wall;
-        if let Some(es) = &mut t.early {
-            progress.log.replay_into(es);
+        if step.is_multiple_of(every) {
+            self.agent.update_target()?;
         }
-        // Bring the env back to the current episode: reset with its seed, replay its actions.
-        let seed = t.env_seed(progress.cursor.episode());
-        t.obs = progress.cursor.restore(&mut t.env, seed)?;
-        t.s = progress;
-        Ok(t)
+        Ok(())
     }
-}
 
-/// Trains a DQN agent (Double DQN if `config.target` is [`TargetRule::Double`]) on `env`,
-/// evaluating greedily on `eval_env` every `opts.eval_every` steps.
-pub fn train<E>(
-    config: &DqnConfig,
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-) -> Result<(DqnAgent, TrainReport), ValueError>
-where
-    E: Env<Obs = Vec<f32>, Action = usize>,
-{
-    train_with_callbacks(config, env, eval_env, opts, &mut [])
-}
+    fn early_stopping(&self) -> Option<EarlyStopping> {
+        self.agent
+            .config
+            .early_stop
+            .map(|e| EarlyStopping::new(e.patience, e.min_steps))
+    }
 
-/// [`train`] with callbacks (a callback returning [`Control::Stop`] ends the run).
-pub fn train_with_callbacks<E>(
-    config: &DqnConfig,
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-    callbacks: &mut [&mut dyn Callback],
-) -> Result<(DqnAgent, TrainReport), ValueError>
-where
-    E: Env<Obs = Vec<f32>, Action = usize>,
-{
-    let mut t = DqnTrainer::new(config, env, eval_env, opts)?;
-    t.run(callbacks)?;
-    t.finish()
-}
-
-/// Resumes the run in `opts.run_dir` from its last checkpoint and trains to
-/// `opts.total_steps`. The result equals an uninterrupted run, bit for bit.
-pub fn resume<E>(
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-) -> Result<(DqnAgent, TrainReport), ValueError>
-where
-    E: Env<Obs = Vec<f32>, Action = usize>,
-{
-    resume_with_callbacks(env, eval_env, opts, &mut [])
-}
-
-/// [`resume`] with callbacks (progress reporting, early stopping).
-pub fn resume_with_callbacks<E>(
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-    callbacks: &mut [&mut dyn Callback],
-) -> Result<(DqnAgent, TrainReport), ValueError>
-where
-    E: Env<Obs = Vec<f32>, Action = usize>,
-{
-    let Some(dir) = &opts.run_dir else {
-        return Err(ValueError::Checkpoint(
-            "resume needs TrainOptions::run_dir".into(),
-        ));
-    };
-    let read = |name: &str| {
-        let p = dir.join("checkpoint").join(name);
-        std::fs::read(&p).map_err(|e| ValueError::Checkpoint(format!("{}: {e}", p.display())))
-    };
-    let ck = RunCheckpoint {
-        agent: read(AGENT_FILE)?,
-        replay: read(REPLAY_FILE)?,
-    };
-    let mut t = DqnTrainer::restore(&ck, env, eval_env, opts)?;
-    t.run(callbacks)?;
-    t.finish()
-}
-
-/// A callback that stops training once an evaluation's mean return reaches a threshold.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StopAtReturn(pub f64);
-
-impl Callback for StopAtReturn {
-    fn on_eval(&mut self, r: &EvalRecord) -> Control {
-        if r.mean_return >= self.0 {
-            Control::Stop
+    fn status(&self, step: u64, total_steps: u64) -> String {
+        // No loss exists before the first update (learning_starts).
+        let loss = if self.last_loss.is_nan() {
+            "-".to_string()
         } else {
-            Control::Continue
+            format!("{:.4}", self.last_loss)
+        };
+        let eps = self.agent.config.exploration.value(step, total_steps);
+        format!("  loss {loss}  eps {eps:.3}")
+    }
+
+    fn agent(&self) -> DqnAgent {
+        self.agent.clone()
+    }
+
+    fn snapshot(&self, ck: &mut RunCheckpoint) -> Result<(), ValueError> {
+        let mut c = self.agent.to_checkpoint()?;
+        c.set_metadata("train.sample_rng", json(&RngState::of(&self.sample_rng))?);
+        c.set_metadata("train.last_loss_bits", self.last_loss.to_bits().to_string());
+        ck.add_part(AGENT_FILE, c.to_bytes()?);
+        ck.add_part(REPLAY_FILE, self.replay.to_bytes());
+        Ok(())
+    }
+
+    fn restore(&mut self, ck: &RunCheckpoint) -> Result<(), ValueError> {
+        let c = Checkpoint::from_bytes(ck.part(AGENT_FILE)?)
+            .map_err(|e| CheckpointError::corrupt(AGENT_FILE, e))?;
+        let agent = DqnAgent::from_checkpoint(&c)?;
+        if agent.obs_dim() != self.agent.obs_dim() || agent.n_actions() != self.agent.n_actions() {
+            return Err(CheckpointError::mismatch(
+                "network (obs, actions)",
+                format!("({}, {})", agent.obs_dim(), agent.n_actions()),
+                format!("({}, {})", self.agent.obs_dim(), self.agent.n_actions()),
+            )
+            .into());
         }
+        let replay = self.replay.decode_like(ck.part(REPLAY_FILE)?)?;
+        let rng: RngState = parse_meta(&c, "train.sample_rng")?;
+        let loss_bits: u32 = parse_meta(&c, "train.last_loss_bits")?;
+        self.agent = agent;
+        self.replay = replay;
+        self.sample_rng = rng.restore()?;
+        self.last_loss = f32::from_bits(loss_bits);
+        Ok(())
     }
 }

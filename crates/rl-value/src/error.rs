@@ -1,7 +1,7 @@
 //! The crate's error type.
 
-use kestrel_core::EnvError;
 use kestrel_core::harness::HarnessError;
+use kestrel_core::{CheckpointError, ConfigError, EnvError, TrainError};
 use kestrel_nn::NnError;
 use kestrel_replay::ReplayError;
 use thiserror::Error;
@@ -12,16 +12,9 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum ValueError {
-    /// A config field is out of range.
-    #[error("invalid config: {field} = {value} ({reason})")]
-    Config {
-        /// The field.
-        field: &'static str,
-        /// The offending value, formatted.
-        value: String,
-        /// What the field requires.
-        reason: &'static str,
-    },
+    /// A config field is out of range, or a config file does not describe a config.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
     /// The env's spaces cannot be handled (e.g. a continuous action space).
     #[error("unsupported space: {0}")]
     Space(String),
@@ -43,9 +36,13 @@ pub enum ValueError {
         /// The offending value.
         value: f32,
     },
-    /// A checkpoint is missing a field or does not match the agent.
-    #[error("checkpoint: {0}")]
-    Checkpoint(String),
+    /// A checkpoint cannot be written, read, or resumed (it keeps its cause).
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The shared training loop failed (a non-finite reward, an observation of the wrong
+    /// length).
+    #[error(transparent)]
+    Train(TrainError),
     /// The env failed.
     #[error("env: {0}")]
     Env(#[from] EnvError),
@@ -68,9 +65,20 @@ pub(crate) fn config_err(
     value: &impl std::fmt::Debug,
     reason: &'static str,
 ) -> ValueError {
-    ValueError::Config {
-        field,
-        value: format!("{value:?}"),
-        reason,
+    ValueError::Config(ConfigError::range(field, value, reason))
+}
+
+/// The loop's errors in this crate's vocabulary: a config, checkpoint, env or harness
+/// error keeps its own variant, so that it reads the same whether the loop or the learner
+/// found it.
+impl From<TrainError> for ValueError {
+    fn from(e: TrainError) -> Self {
+        match e {
+            TrainError::Config(c) => Self::Config(c),
+            TrainError::Checkpoint(c) => Self::Checkpoint(c),
+            TrainError::Env(e) => Self::Env(e),
+            TrainError::Harness(h) => Self::Harness(h),
+            other => Self::Train(other),
+        }
     }
 }

@@ -14,11 +14,13 @@
 //!
 //! Training goes through `kestrel-core`'s harness: greedy evaluation every
 //! `eval_every` steps, CSV logs and checkpoints in a `RunDir`, early stopping, and exact
-//! resume ([`dqn::resume`], [`DqnTrainer::restore`]).
+//! resume: the shared off-policy loop of kestrel-core ([`DqnTrainer`] is
+//! [`OffPolicyLoop`](kestrel_core::OffPolicyLoop) over [`Dqn`]), through the same generic
+//! [`train`], [`trainer`], [`restore`] and [`resume`] as every actor-critic learner.
 //!
 //! ```
 //! use kestrel_core::{Env, EnvError, Info, Space, Step, TrainOptions};
-//! use kestrel_value::{DqnConfig, EpsilonSchedule, TargetUpdate, ddqn};
+//! use kestrel_value::{DqnConfig, EpsilonSchedule, TargetUpdate, ddqn, train};
 //!
 //! /// A chain of 5 states: action 1 moves right, action 0 left; reaching the right end
 //! /// pays +1 and ends the episode; 20 steps truncate it.
@@ -52,7 +54,7 @@
 //! cfg.exploration = EpsilonSchedule::linear(1.0, 0.05, 0.5);
 //! let opts = TrainOptions { total_steps: 1_500, eval_every: 500, eval_episodes: 2,
 //!                           ..TrainOptions::default() };
-//! let (mut agent, report) = ddqn::train(&cfg, chain(), chain(), &opts)?;
+//! let (mut agent, report) = train(&ddqn::config(&cfg), chain(), chain(), &opts)?;
 //! assert_eq!(report.steps, 1_500);
 //! assert_eq!(agent.predict(&[0.0])?, 1); // go right
 //! # Ok::<(), kestrel_value::ValueError>(())
@@ -95,9 +97,12 @@ pub mod schedule;
 
 pub use ddqn::double_dqn_target;
 pub use dqn::{
-    DqnAgent, DqnConfig, DqnTrainer, EarlyStop, KINODYNAMIC_SMALL_STEPS, RunCheckpoint,
-    StopAtReturn, TargetRule, TargetUpdate, TdLoss, UpdateStats, dqn_target,
+    Dqn, DqnAgent, DqnConfig, DqnTrainer, EarlyStop, KINODYNAMIC_SMALL_STEPS, TargetRule,
+    TargetUpdate, TdLoss, UpdateStats, dqn_target,
 };
 pub use error::ValueError;
+pub use kestrel_core::offpolicy::{
+    restore, resume, resume_with_callbacks, train, train_with_callbacks, trainer,
+};
 pub use qnet::{ObsLayout, QNetConfig, QNetwork, dueling_aggregate, dueling_backward};
 pub use schedule::EpsilonSchedule;

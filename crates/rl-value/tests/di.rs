@@ -16,7 +16,7 @@
 
 use kestrel_core::TrainOptions;
 use kestrel_di::{BenchmarkSpec, KinoEnv3, Scenario, run_discrete};
-use kestrel_value::{DqnConfig, KINODYNAMIC_SMALL_STEPS, dqn};
+use kestrel_value::{DqnConfig, KINODYNAMIC_SMALL_STEPS};
 
 /// Trains with `seed` and returns the success rate on the 500-instance benchmark.
 fn success_rate(seed: u64) -> f64 {
@@ -31,7 +31,7 @@ fn success_rate(seed: u64) -> f64 {
         ..TrainOptions::default()
     };
     let (mut agent, report) =
-        dqn::train(&DqnConfig::kinodynamic_small(), env(), env(), &opts).unwrap();
+        kestrel_value::train(&DqnConfig::kinodynamic_small(), env(), env(), &opts).unwrap();
     assert_eq!(report.steps, KINODYNAMIC_SMALL_STEPS);
     let bench = run_discrete(&kc, &BenchmarkSpec::new(500, 12_345), |o| {
         agent.predict(o).unwrap()

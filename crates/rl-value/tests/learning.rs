@@ -1,9 +1,10 @@
 //! Learning, determinism and resume tests on CartPole-v1 (fixed seeds).
 
 use kestrel_classic::make_cartpole;
+use kestrel_core::StopAtReturn;
 use kestrel_core::{TrainOptions, TrainReport};
 use kestrel_nn::Parameters;
-use kestrel_value::{DqnConfig, DqnTrainer, StopAtReturn, TargetRule, dqn};
+use kestrel_value::{DqnConfig, TargetRule, dqn};
 
 /// rl-zoo's tuned CartPole DQN with a 128-128 net (ours, for test speed; 64-64 failed seed 0 of DQN).
 fn cartpole(rule: TargetRule) -> DqnConfig {
@@ -23,7 +24,7 @@ fn solves_cartpole(rule: TargetRule) {
             ..TrainOptions::default()
         };
         let mut stop = StopAtReturn(475.0);
-        let (_, report) = dqn::train_with_callbacks(
+        let (_, report) = kestrel_value::train_with_callbacks(
             &cartpole(rule),
             make_cartpole(),
             make_cartpole(),
@@ -98,7 +99,7 @@ fn curve(r: &TrainReport) -> (Vec<(u64, u64, f64, u64)>, Vec<(u64, f64, Vec<f64>
 #[test]
 fn one_seed_gives_one_learning_curve() {
     let run = || {
-        dqn::train(
+        kestrel_value::train(
             &full_config(),
             make_cartpole(),
             make_cartpole(),
@@ -111,7 +112,7 @@ fn one_seed_gives_one_learning_curve() {
     assert!(r1.episodes_log.len() > 20 && r1.evals.len() == 4);
     assert_eq!(curve(&r1), curve(&r2));
     assert_eq!(a1.q_network().flat_params(), a2.q_network().flat_params());
-    let (_, r3) = dqn::train(
+    let (_, r3) = kestrel_value::train(
         &full_config(),
         make_cartpole(),
         make_cartpole(),
@@ -125,18 +126,25 @@ fn one_seed_gives_one_learning_curve() {
 fn a_resumed_run_equals_an_uninterrupted_one() {
     let cfg = full_config();
     let o = opts(4_000, 3);
-    let (a_full, r_full) = dqn::train(&cfg, make_cartpole(), make_cartpole(), &o).unwrap();
+    let (a_full, r_full) =
+        kestrel_value::train(&cfg, make_cartpole(), make_cartpole(), &o).unwrap();
 
     // Stop mid-episode at an odd step, checkpoint to bytes, rebuild with fresh envs.
-    let mut t = DqnTrainer::new(&cfg, make_cartpole(), make_cartpole(), &o).unwrap();
+    let mut t = kestrel_value::trainer(&cfg, make_cartpole(), make_cartpole(), &o).unwrap();
     t.run_until(2_345, &mut []).unwrap();
-    let ck = t.checkpoint_bytes().unwrap();
+    let ck = t.checkpoint().unwrap();
     drop(t);
-    let mut t = DqnTrainer::restore(&ck, make_cartpole(), make_cartpole(), &o).unwrap();
+    let mut t = kestrel_value::restore(&cfg, &ck, make_cartpole(), make_cartpole(), &o).unwrap();
     assert_eq!(t.steps(), 2_345);
     t.run(&mut []).unwrap();
     let (a_res, r_res) = t.finish().unwrap();
-    assert_eq!(curve(&r_full), curve(&r_res));
+    // Restored without a run directory, the report's episode log starts at the checkpoint
+    // (the log of a run lives in its progress.csv); the evaluations are all there.
+    let (eps_full, evals_full) = curve(&r_full);
+    let (eps_res, evals_res) = curve(&r_res);
+    assert_eq!(evals_full, evals_res);
+    let tail: Vec<_> = eps_full.into_iter().filter(|e| e.0 > 2_345).collect();
+    assert_eq!(tail, eps_res);
     assert_eq!(
         a_full.q_network().flat_params(),
         a_res.q_network().flat_params()
@@ -152,13 +160,13 @@ fn resume_from_a_run_directory() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = full_config();
     let mut o = opts(3_000, 5);
-    let (_, r_full) = dqn::train(&cfg, make_cartpole(), make_cartpole(), &o).unwrap();
+    let (_, r_full) = kestrel_value::train(&cfg, make_cartpole(), make_cartpole(), &o).unwrap();
     o.run_dir = Some(dir.path().join("run"));
-    let mut t = DqnTrainer::new(&cfg, make_cartpole(), make_cartpole(), &o).unwrap();
+    let mut t = kestrel_value::trainer(&cfg, make_cartpole(), make_cartpole(), &o).unwrap();
     t.run_until(1_500, &mut []).unwrap();
     t.write_checkpoint().unwrap();
     drop(t);
-    let (agent, r_res) = dqn::resume(make_cartpole(), make_cartpole(), &o).unwrap();
+    let (agent, r_res) = kestrel_value::resume(&cfg, make_cartpole(), make_cartpole(), &o).unwrap();
     assert_eq!(curve(&r_full), curve(&r_res));
     let root = dir.path().join("run");
     let evals = std::fs::read_to_string(root.join("eval.csv")).unwrap();
