@@ -232,8 +232,11 @@ fn short_rows_dispatch(
             match s {
                 // SAFETY: n == 16 P / Q, the pointer shift is S, groups g0..g1 read inside `w`.
                 0 => unsafe { short_rows_avx512::<$p, $q, 0>(w, x, bias, y, g0, g1, relu) },
+                // SAFETY: as above, with S = 4.
                 4 => unsafe { short_rows_avx512::<$p, $q, 4>(w, x, bias, y, g0, g1, relu) },
+                // SAFETY: as above, with S = 8.
                 8 => unsafe { short_rows_avx512::<$p, $q, 8>(w, x, bias, y, g0, g1, relu) },
+                // SAFETY: as above, with S = 12.
                 12 => unsafe { short_rows_avx512::<$p, $q, 12>(w, x, bias, y, g0, g1, relu) },
                 _ => return None,
             }
@@ -542,7 +545,7 @@ unsafe fn rows_avx512<const R: usize>(
     let xb = x.as_ptr().wrapping_sub(span.shift);
     let wb = w.as_ptr().wrapping_add(o * n).wrapping_sub(span.shift);
     let mut acc: [__m512; R] = [_mm512_setzero_ps(); R];
-    // SAFETY (all loads below): lane l of chunk c is element 16c + l - shift of the row; the
+    // SAFETY: for all loads below, lane l of chunk c is element 16c + l - shift of the row; the
     // head/tail masks enable exactly the lanes with 0 <= 16c + l - shift < n, masked-off lanes are
     // not accessed, and middle chunks (0 < c < chunks - 1) lie entirely inside the row. Row
     // o + r < y.len() is inside `w` (len y.len() * n); the CPU check is the caller's.
