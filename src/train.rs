@@ -402,9 +402,9 @@ where
     C: kestrel_pg::Algorithm,
 {
     let mut t = if resume {
-        let bytes = kestrel_pg::trainer::read_checkpoint(opts)?;
-        let (_, n) = kestrel_pg::trainer::checkpoint_config::<C>(&bytes)?;
-        kestrel_pg::PgTrainer::<E, C>::restore(&bytes, vec_env(n, &make)?, make()?, opts)?
+        let ck = kestrel_core::offpolicy::read_run_checkpoint(opts)?;
+        let n = kestrel_pg::checkpoint_n_envs(&ck)?;
+        kestrel_pg::PgTrainer::<E, C>::restore(config, &ck, vec_env(n, &make)?, make()?, opts)?
     } else {
         let venv = vec_env(config.n_envs().max(1), &make)?;
         kestrel_pg::PgTrainer::<E, C>::new(config, venv, make()?, opts)?

@@ -192,6 +192,7 @@ impl ActionScaler {
 /// action units; the sum is clipped to `[-1, 1]`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub enum NoiseConfig {
     /// No noise.
     None,

@@ -35,6 +35,7 @@ use crate::offpolicy::{
 /// DDPG hyper-parameters. `Default` is the paper's (Lillicrap et al. 2015, §7).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct DdpgConfig {
     /// The loop: γ 0.99, buffer 1e6, batch 64, 400-300 nets (paper); 1000 random
     /// steps (ours; the paper starts with the noisy actor).

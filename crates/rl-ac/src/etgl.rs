@@ -139,6 +139,7 @@ impl NStepMode {
 ///   `μ(s) + N_t` plus the goal term.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct EpsTGreedy {
     /// Probability ε of a search at a step with no option running (ours: 0.1).
     pub epsilon: f64,
@@ -192,6 +193,7 @@ impl EpsTGreedy {
 /// ETGL-DDPG hyper-parameters. `Default` is docs/papers.md §2.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct EtglConfig {
     /// The DDPG learner (docs/papers.md §2: 400-300, actor lr 1e-4, critic lr 1e-3, batch 64,
     /// OU σ 0.2, θ 0.15, dt 1e-2).

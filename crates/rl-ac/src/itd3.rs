@@ -27,6 +27,7 @@ use crate::td3::{Td3, Td3Config};
 /// I-TD3 hyper-parameters. `Default` is docs/papers.md §1 (paper values).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct Itd3Config {
     /// The TD3 learner (paper: γ 0.99, lr 1e-3 both, τ 0.005, batch 64, 400-300).
     pub td3: Td3Config,

@@ -65,6 +65,7 @@ use crate::common::{AcError, ActionScaler};
 /// The settings of the shared off-policy loop (present in every algorithm's config).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct OffPolicyConfig {
     /// Discount γ.
     pub gamma: f32,

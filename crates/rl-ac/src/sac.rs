@@ -38,6 +38,7 @@ use crate::offpolicy::{
 /// SAC hyper-parameters. `Default` is the authors' (Haarnoja et al. 2018b, Table 1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct SacConfig {
     /// The loop: γ 0.99, buffer 1e6, batch 256, 256-256 nets, one update per step
     /// (paper); 1000 random steps (ours).

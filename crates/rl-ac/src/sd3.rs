@@ -50,6 +50,7 @@ pub enum Sd3Target {
 /// SD3 hyper-parameters. `Default` is the authors' (Pan et al. 2020, and their code).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct Sd3Config {
     /// The loop: TD3's (γ 0.99, batch 100, 400-300 nets, 1000 random steps), which the
     /// paper keeps.

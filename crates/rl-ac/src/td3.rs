@@ -30,6 +30,7 @@ use crate::offpolicy::{
 /// TD3 hyper-parameters. `Default` is the paper's (Fujimoto et al. 2018, Table 3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct Td3Config {
     /// The loop: γ 0.99, batch 100, 1000 random steps, 400-300 nets (paper).
     pub off: OffPolicyConfig,

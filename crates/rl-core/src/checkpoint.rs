@@ -35,7 +35,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::harness::{HarnessError, atomic_write};
+use crate::harness::{EpisodeRecord, HarnessError, atomic_write};
 use crate::resume::ResumeError;
 
 /// The format tag of [`RunEnvelope`]s written by this version.
@@ -419,6 +419,58 @@ fn walk(a: &serde_json::Value, b: &serde_json::Value, path: &str) -> Option<(Str
         _ if a == b => None,
         _ => Some((format!("{path} = {a}"), format!("{path} = {b}"))),
     }
+}
+
+/// Reads the first `n` episode rows of a run's `progress.csv` back, for a resumed run's
+/// report (exact: Rust prints floats so that they parse back to the same bits; the wall
+/// time is rounded to milliseconds as logged). The checkpoint keeps only the count.
+pub fn read_episode_log(path: &Path, n: u64) -> Result<Vec<EpisodeRecord>, CheckpointError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && n == 0 => return Ok(Vec::new()),
+        Err(source) => {
+            return Err(CheckpointError::Io {
+                op: "read",
+                path: path.to_path_buf(),
+                source,
+            });
+        }
+    };
+    let bad = |line: usize, what: &str| {
+        CheckpointError::corrupt(format!("{} line {line}", path.display()), what.to_string())
+    };
+    let mut out = Vec::with_capacity(n as usize);
+    for (i, line) in text.lines().enumerate().skip(1).take(n as usize) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 6 {
+            return Err(bad(i + 1, "expected 6 fields"));
+        }
+        let num = |k: usize| {
+            f[k].parse::<u64>()
+                .map_err(|_| bad(i + 1, "not an integer"))
+        };
+        let flt = |k: usize| f[k].parse::<f64>().map_err(|_| bad(i + 1, "not a number"));
+        out.push(EpisodeRecord {
+            step: num(0)?,
+            episode: num(1)?,
+            ret: flt(2)?,
+            length: num(3)?,
+            success: match f[4] {
+                "" => None,
+                "0" => Some(false),
+                "1" => Some(true),
+                _ => return Err(bad(i + 1, "success is not 0, 1 or empty")),
+            },
+            wall_time: flt(5)?,
+        });
+    }
+    if out.len() as u64 != n {
+        return Err(bad(
+            out.len() + 1,
+            "progress.csv has fewer episodes than the checkpoint logged",
+        ));
+    }
+    Ok(out)
 }
 
 /// The first differing key of two configs' JSON (whole texts if they do not parse).

@@ -399,6 +399,46 @@ impl Callback for EarlyStopping {
     }
 }
 
+/// Several callbacks as one: every hook runs on each of them, in order, and the result is
+/// [`Control::Stop`] if any of them says stop.
+pub struct Callbacks<'a, 'b>(pub &'a mut [&'b mut dyn Callback]);
+
+impl Callback for Callbacks<'_, '_> {
+    fn on_step(&mut self, step: u64) -> Control {
+        let mut stop = false;
+        for cb in self.0.iter_mut() {
+            stop |= cb.on_step(step) == Control::Stop;
+        }
+        if stop {
+            Control::Stop
+        } else {
+            Control::Continue
+        }
+    }
+    fn on_episode(&mut self, record: &EpisodeRecord) -> Control {
+        let mut stop = false;
+        for cb in self.0.iter_mut() {
+            stop |= cb.on_episode(record) == Control::Stop;
+        }
+        if stop {
+            Control::Stop
+        } else {
+            Control::Continue
+        }
+    }
+    fn on_eval(&mut self, record: &EvalRecord) -> Control {
+        let mut stop = false;
+        for cb in self.0.iter_mut() {
+            stop |= cb.on_eval(record) == Control::Stop;
+        }
+        if stop {
+            Control::Stop
+        } else {
+            Control::Continue
+        }
+    }
+}
+
 /// Stops training at the first evaluation whose mean return reaches the threshold.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StopAtReturn(pub f64);

@@ -35,7 +35,7 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::checkpoint::{CheckpointError, RunCheckpoint, RunEnvelope};
+use crate::checkpoint::{CheckpointError, RunCheckpoint, RunEnvelope, read_episode_log};
 use crate::config::{ConfigError, at_least};
 use crate::env::Env;
 use crate::error::EnvError;
@@ -363,7 +363,8 @@ where
         t.wall_offset = envelope.wall_time();
         if let Some(dir) = &opts.run_dir {
             let run = RunDir::resume_at(dir, state.step).map_err(TrainError::from)?;
-            t.episodes = read_episodes(&dir.join("progress.csv"), state.episodes_logged)?;
+            t.episodes = read_episode_log(&dir.join("progress.csv"), state.episodes_logged)
+                .map_err(TrainError::from)?;
             t.run = Some(run);
         }
         if let Some(es) = &mut t.early {
@@ -620,61 +621,6 @@ where
         ck.write(run.path()).map_err(TrainError::from)?;
         Ok(())
     }
-}
-
-/// Reads the first `n` episode rows of `progress.csv` back (exact: Rust prints floats so
-/// that they parse back to the same bits).
-fn read_episodes(path: &std::path::Path, n: u64) -> Result<Vec<EpisodeRecord>, TrainError> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound && n == 0 => return Ok(Vec::new()),
-        Err(source) => {
-            return Err(CheckpointError::Io {
-                op: "read",
-                path: path.to_path_buf(),
-                source,
-            }
-            .into());
-        }
-    };
-    let bad = |line: usize, what: &str| {
-        TrainError::from(CheckpointError::corrupt(
-            format!("{} line {line}", path.display()),
-            what.to_string(),
-        ))
-    };
-    let mut out = Vec::with_capacity(n as usize);
-    for (i, line) in text.lines().enumerate().skip(1).take(n as usize) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 6 {
-            return Err(bad(i + 1, "expected 6 fields"));
-        }
-        let num = |k: usize| {
-            f[k].parse::<u64>()
-                .map_err(|_| bad(i + 1, "not an integer"))
-        };
-        let flt = |k: usize| f[k].parse::<f64>().map_err(|_| bad(i + 1, "not a number"));
-        out.push(EpisodeRecord {
-            step: num(0)?,
-            episode: num(1)?,
-            ret: flt(2)?,
-            length: num(3)?,
-            success: match f[4] {
-                "" => None,
-                "0" => Some(false),
-                "1" => Some(true),
-                _ => return Err(bad(i + 1, "success is not 0, 1 or empty")),
-            },
-            wall_time: flt(5)?,
-        });
-    }
-    if out.len() as u64 != n {
-        return Err(bad(
-            out.len() + 1,
-            "progress.csv has fewer episodes than the checkpoint logged",
-        ));
-    }
-    Ok(out)
 }
 
 // ---------------------------------------------------------------------------------------

@@ -7,10 +7,11 @@
 use std::time::Instant;
 
 use kestrel_classic::{make_cartpole, make_pendulum};
+use kestrel_core::StopAtReturn;
 use kestrel_core::{TrainOptions, TrainReport};
-use kestrel_pg::ppo::{self, PpoConfig};
-use kestrel_pg::trpo::{self, TrpoConfig};
-use kestrel_pg::{PgError, StopOnReturn};
+use kestrel_pg::PgError;
+use kestrel_pg::ppo::PpoConfig;
+use kestrel_pg::trpo::TrpoConfig;
 
 fn opts(seed: u64, total: u64, every: u64) -> TrainOptions {
     TrainOptions {
@@ -41,13 +42,13 @@ fn main() -> Result<(), PgError> {
     println!("| run | seed | result | eval return | wall |\n|---|---|---|---|---|");
     for seed in 0..3 {
         let t = Instant::now();
-        let mut stop = StopOnReturn { threshold: 475.0 };
-        let (_, r) = ppo::train_with_callback(
+        let mut stop = StopAtReturn(475.0);
+        let (_, r) = kestrel_pg::train_with_callbacks(
             &PpoConfig::cartpole(),
             make_cartpole(),
             make_cartpole(),
             &opts(seed, 100_000, 4096),
-            &mut stop,
+            &mut [&mut stop],
         )?;
         line(
             "PPO CartPole-v1 (>= 475, 100k)",
@@ -59,13 +60,13 @@ fn main() -> Result<(), PgError> {
     }
     for seed in 0..3 {
         let t = Instant::now();
-        let mut stop = StopOnReturn { threshold: 475.0 };
-        let (_, r) = trpo::train_with_callback(
+        let mut stop = StopAtReturn(475.0);
+        let (_, r) = kestrel_pg::train_with_callbacks(
             &TrpoConfig::cartpole(),
             make_cartpole(),
             make_cartpole(),
             &opts(seed, 100_000, 4096),
-            &mut stop,
+            &mut [&mut stop],
         )?;
         line(
             "TRPO CartPole-v1 (>= 475, 100k)",
@@ -77,13 +78,13 @@ fn main() -> Result<(), PgError> {
     }
     for seed in 0..3 {
         let t = Instant::now();
-        let mut stop = StopOnReturn { threshold: -300.0 };
-        let (_, r) = ppo::train_with_callback(
+        let mut stop = StopAtReturn(-300.0);
+        let (_, r) = kestrel_pg::train_with_callbacks(
             &PpoConfig::pendulum(),
             make_pendulum(),
             make_pendulum(),
             &opts(seed, 200_000, 8192),
-            &mut stop,
+            &mut [&mut stop],
         )?;
         line(
             "PPO Pendulum-v1 (>= -300, 200k)",

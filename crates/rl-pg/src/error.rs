@@ -1,8 +1,8 @@
 //! The crate's error type.
 
-use kestrel_core::EnvError;
 use kestrel_core::harness::HarnessError;
 use kestrel_core::resume::ResumeError;
+use kestrel_core::{CheckpointError, ConfigError, EnvError, TrainError};
 use kestrel_nn::NnError;
 use thiserror::Error;
 
@@ -11,16 +11,9 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum PgError {
-    /// A config value is out of range.
-    #[error("invalid config: {field} = {value} ({reason})")]
-    Config {
-        /// The config field.
-        field: &'static str,
-        /// The value found, formatted.
-        value: String,
-        /// What it must satisfy.
-        reason: &'static str,
-    },
+    /// A config value is out of range, or a config file does not describe a config.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
     /// The env's spaces cannot be handled by this learner.
     #[error("unsupported space: {0}")]
     Space(String),
@@ -57,9 +50,12 @@ pub enum PgError {
     /// episode cursor is corrupt, or the envs do not replay to the saved observations).
     #[error("resume: {0}")]
     Resume(#[from] ResumeError),
-    /// A checkpoint's metadata is missing or corrupt.
-    #[error("corrupt checkpoint: {0}")]
-    Checkpoint(String),
+    /// A checkpoint cannot be written, read or resumed (it keeps its cause).
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// Another error of kestrel-core's training vocabulary.
+    #[error(transparent)]
+    Train(TrainError),
 }
 
 /// Shorthand for results of this crate.
@@ -75,10 +71,32 @@ pub(crate) fn ensure(
     if ok {
         Ok(())
     } else {
-        Err(PgError::Config {
+        Err(PgError::Config(ConfigError::Range {
             field,
             value: value.to_string(),
             reason,
-        })
+        }))
     }
+}
+
+/// kestrel-core's errors in this crate's vocabulary: a config, checkpoint, env or harness
+/// error keeps its own variant.
+impl From<TrainError> for PgError {
+    fn from(e: TrainError) -> Self {
+        match e {
+            TrainError::Config(c) => Self::Config(c),
+            TrainError::Checkpoint(c) => Self::Checkpoint(c),
+            TrainError::Env(e) => Self::Env(e),
+            TrainError::Harness(h) => Self::Harness(h),
+            other => Self::Train(other),
+        }
+    }
+}
+
+/// A checkpoint of this crate that holds a bad value.
+pub(crate) fn ck_msg(msg: impl Into<String>) -> PgError {
+    PgError::Checkpoint(CheckpointError::corrupt(
+        crate::trainer::CHECKPOINT_FILE,
+        msg.into(),
+    ))
 }

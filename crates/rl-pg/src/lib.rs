@@ -35,7 +35,7 @@
 //! config.n_steps = 64;
 //! config.learning_rate = 3e-3;
 //! let opts = TrainOptions { total_steps: 2048, eval_every: 1024, eval_episodes: 2, ..TrainOptions::default() };
-//! let (mut agent, report) = ppo::train(&config, env.clone(), env, &opts)?;
+//! let (mut agent, report) = kestrel_pg::train(&config, env.clone(), env, &opts)?;
 //! assert_eq!(agent.predict(&[0.0])?, 1);
 //! assert_eq!(report.last_eval().unwrap().mean_return, 8.0);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
@@ -46,9 +46,11 @@
 //! PPO and TRPO share one loop, [`PgTrainer`] ([`trainer`]), which collects rollouts
 //! from a [`VecEnv`](kestrel_core::vector::VecEnv) in seeded-episode mode and checkpoints
 //! at rollout boundaries: networks, Adam state, observation statistics, generators, loop
-//! counters and each env copy's current episode, in one safetensors file of the run
-//! directory. `ppo::resume` / `trpo::resume` (or [`PgTrainer::restore`]) continue a run,
-//! bit for bit equal to an uninterrupted one.
+//! counters and each env copy's current episode, in kestrel-core's checkpoint envelope
+//! (the same `run.json` as the off-policy learners') plus one safetensors file. The entry
+//! points are the same generic family as kestrel-value's and kestrel-ac's: [`train`],
+//! [`train_with_callbacks`], [`trainer`], [`restore`], [`resume`] (and [`train_vec`] for a
+//! caller-built vector env); a resumed run is bit for bit equal to an uninterrupted one.
 //!
 //! ## Observations
 //!
@@ -85,6 +87,9 @@ pub use error::{PgError, Result};
 pub use gae::{GaeOutput, RolloutView, gae};
 pub use policy::{ActorCritic, NetConfig, ObsLayout, ObsNorm, PgAction, PgAgent, PgNet, Policy};
 pub use ppo::{LrSchedule, PpoConfig};
-pub use rollout::{NoCallback, Rollout, StopOnReturn};
-pub use trainer::{Algorithm, CHECKPOINT_FILE, PgTrainer};
+pub use rollout::Rollout;
+pub use trainer::{
+    Algorithm, CHECKPOINT_FILE, PgTrainer, checkpoint_n_envs, restore, resume,
+    resume_with_callbacks, train, train_vec, train_with_callbacks, trainer,
+};
 pub use trpo::TrpoConfig;

@@ -70,6 +70,7 @@ pub use kestrel_core::ObsLayout;
 
 /// Sizes and init of the actor-critic networks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct NetConfig {
     /// Hidden layer widths of both the policy and the value MLP (SB3: 64-64).
     pub hidden: Vec<usize>,
@@ -609,7 +610,7 @@ impl<A: PgAction> PgAgent<A> {
             action_space: self.action_space.clone(),
             obs_norm: self.obs_norm.clone(),
         };
-        let json = serde_json::to_string(&meta).map_err(|e| PgError::Checkpoint(e.to_string()))?;
+        let json = serde_json::to_string(&meta).map_err(|e| crate::error::ck_msg(e.to_string()))?;
         ck.set_metadata("kestrel_pg", json);
         Ok(ck)
     }
@@ -618,14 +619,14 @@ impl<A: PgAction> PgAgent<A> {
     pub fn from_checkpoint(ck: &Checkpoint, seed: u64) -> Result<Self> {
         let json = ck
             .metadata("kestrel_pg")
-            .ok_or_else(|| PgError::Checkpoint("no `kestrel_pg` metadata".into()))?;
+            .ok_or_else(|| crate::error::ck_msg("no `kestrel_pg` metadata"))?;
         let meta: AgentMeta =
-            serde_json::from_str(json).map_err(|e| PgError::Checkpoint(e.to_string()))?;
+            serde_json::from_str(json).map_err(|e| crate::error::ck_msg(e.to_string()))?;
         let layout = meta
             .layout
             .unwrap_or(ObsLayout::Vector { dim: meta.obs_dim });
         if layout.flat_dim() != meta.obs_dim {
-            return Err(PgError::Checkpoint(format!(
+            return Err(crate::error::ck_msg(format!(
                 "layout {layout:?} does not have obs_dim {}",
                 meta.obs_dim
             )));

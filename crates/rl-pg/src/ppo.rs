@@ -7,21 +7,21 @@
 //! shared with TRPO in [`crate::trainer`]; this file supplies PPO's [`Algorithm`] impl:
 //! Adam over both networks, the learning-rate schedule, and [`ppo_update`].
 
-use kestrel_core::vector::VecEnv;
-use kestrel_core::{Callback, Env, KRng, TrainOptions, TrainReport};
+use kestrel_core::KRng;
 use kestrel_nn::{Adam, AdamConfig, Parameters, Tensor, clip_grad_norm};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, ensure};
 use crate::gae::gae;
-use crate::policy::{ActorCritic, NetConfig, PgAction, PgAgent};
-use crate::rollout::{NoCallback, Rollout, finite, gather};
-use crate::trainer::{self, Algorithm};
+use crate::policy::{ActorCritic, NetConfig};
+use crate::rollout::{Rollout, finite, gather};
+use crate::trainer::Algorithm;
 
 /// A learning-rate schedule over the training budget.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub enum LrSchedule {
     /// The same learning rate throughout.
     Constant,
@@ -33,6 +33,7 @@ pub enum LrSchedule {
 /// choices of this crate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct PpoConfig {
     /// Parallel envs (SB3: 1).
     pub n_envs: usize,
@@ -442,63 +443,4 @@ impl Algorithm for PpoConfig {
     ) -> Result<()> {
         ppo_update(self, model, adam, rollout, rng, step).map(|_| ())
     }
-}
-
-/// Trains PPO on `config.n_envs` clones of `env`, evaluating on `eval_env`.
-pub fn train<E>(
-    config: &PpoConfig,
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-) -> Result<(PgAgent<E::Action>, TrainReport)>
-where
-    E: Env<Obs = Vec<f32>> + Clone + Send,
-    E::Action: PgAction,
-{
-    train_with_callback(config, env, eval_env, opts, &mut NoCallback)
-}
-
-/// [`train`] with a callback (early stopping, custom logging).
-pub fn train_with_callback<E>(
-    config: &PpoConfig,
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-    callback: &mut dyn Callback,
-) -> Result<(PgAgent<E::Action>, TrainReport)>
-where
-    E: Env<Obs = Vec<f32>> + Clone + Send,
-    E::Action: PgAction,
-{
-    trainer::train_cloned(config, env, eval_env, opts, callback)
-}
-
-/// [`train`] on a vector env built by the caller (its length overrides `config.n_envs`).
-pub fn train_vec<E>(
-    config: &PpoConfig,
-    venv: VecEnv<E>,
-    eval_env: E,
-    opts: &TrainOptions,
-    callback: &mut dyn Callback,
-) -> Result<(PgAgent<E::Action>, TrainReport)>
-where
-    E: Env<Obs = Vec<f32>> + Send,
-    E::Action: PgAction,
-{
-    trainer::train_vec(config, venv, eval_env, opts, callback)
-}
-
-/// Resumes the PPO run in `opts.run_dir` from its checkpoint (on clones of `env`)
-/// and trains to `opts.total_steps`; the result equals the uninterrupted run bit for bit.
-/// For a caller-built vector env use [`PgTrainer::restore`](crate::PgTrainer::restore).
-pub fn resume<E>(
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-) -> Result<(PgAgent<E::Action>, TrainReport)>
-where
-    E: Env<Obs = Vec<f32>> + Clone + Send,
-    E::Action: PgAction,
-{
-    trainer::resume_cloned::<E, PpoConfig>(env, eval_env, opts, &mut NoCallback)
 }

@@ -1,35 +1,11 @@
 //! The rollout buffer shared by PPO and TRPO, and the callbacks of the learning tests.
 //! Collection itself is done by [`PgTrainer`](crate::trainer::PgTrainer).
 
+use kestrel_core::Env;
 use kestrel_core::vector::{Execution, VecEnv};
-use kestrel_core::{Callback, Control, Env};
 use kestrel_nn::Tensor;
 
 use crate::error::{PgError, Result};
-
-/// A callback that never stops training.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct NoCallback;
-
-impl Callback for NoCallback {}
-
-/// Stops training at the first evaluation whose mean return reaches `threshold` (the
-/// learning tests' "stop as soon as an evaluation passes").
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StopOnReturn {
-    /// Mean evaluation return to reach.
-    pub threshold: f64,
-}
-
-impl Callback for StopOnReturn {
-    fn on_eval(&mut self, r: &kestrel_core::EvalRecord) -> Control {
-        if r.mean_return >= self.threshold {
-            Control::Stop
-        } else {
-            Control::Continue
-        }
-    }
-}
 
 /// One rollout of `n_steps × n_envs` transitions (index `t * n_envs + i`).
 #[derive(Debug, Clone, Default)]

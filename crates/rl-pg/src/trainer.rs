@@ -15,7 +15,8 @@
 //! with `copy_seed(seed("env"), i) + k`) and every copy's actions since its last reset are
 //! kept in an [`EpisodeCursor`], so a fresh vector env is brought back to the same point
 //! by [`VecEnv::restore_episodes`], which checks the observations bit for bit. A checkpoint
-//! (one safetensors file, [`CHECKPOINT_FILE`]) holds the policy and value networks
+//! (kestrel-core's envelope `run.json`, with the loop state, and one safetensors file,
+//! [`CHECKPOINT_FILE`]) holds the policy and value networks
 //! (PyTorch names, loadable by [`PgAgent::load`]), the optimizer's moments and step count,
 //! the observation-normalization statistics, both generators (actions, minibatches), the
 //! loop counters, the cursors and the run log. A resumed run equals the uninterrupted one
@@ -24,29 +25,31 @@
 //! ```no_run
 //! use kestrel_classic::make_cartpole;
 //! use kestrel_core::TrainOptions;
-//! use kestrel_pg::{PpoConfig, ppo};
+//! use kestrel_pg::PpoConfig;
 //!
 //! let opts = TrainOptions {
 //!     run_dir: Some("runs/a".into()),
 //!     checkpoint_every: 10_000,
 //!     ..TrainOptions::default()
 //! };
-//! // First process: trains, writing `runs/a/checkpoint/model.safetensors` at the first
-//! // rollout boundary after every 10 k steps (and at the end).
-//! let _ = ppo::train(&PpoConfig::cartpole(), make_cartpole(), make_cartpole(), &opts);
+//! // First process: trains, writing `runs/a/checkpoint/` (model.safetensors, then run.json)
+//! // at the first rollout boundary after every 10 k steps (and at the end).
+//! let config = PpoConfig::cartpole();
+//! let _ = kestrel_pg::train(&config, make_cartpole(), make_cartpole(), &opts);
 //! // After an interruption: continues from the last checkpoint to `opts.total_steps`.
-//! let (agent, report) = ppo::resume(make_cartpole(), make_cartpole(), &opts)?;
+//! let (agent, report) = kestrel_pg::resume(&config, make_cartpole(), make_cartpole(), &opts)?;
 //! # Ok::<(), kestrel_pg::PgError>(())
 //! ```
 
 use std::time::Instant;
 
-use kestrel_core::harness::EpisodeRecord;
+use kestrel_core::checkpoint::{CheckpointError, RunCheckpoint, RunEnvelope, read_episode_log};
+use kestrel_core::harness::{Callbacks, EpisodeRecord, EvalError, try_evaluate};
+use kestrel_core::offpolicy::read_run_checkpoint;
 use kestrel_core::resume::{EpisodeCursor, RngState, RunLog};
 use kestrel_core::vector::VecEnv;
 use kestrel_core::{
     Callback, Control, Env, EvalRecord, KRng, RunDir, SeedStream, TrainOptions, TrainReport,
-    evaluate,
 };
 use kestrel_nn::{Adam, Checkpoint, Tensor};
 use serde::de::DeserializeOwned;
@@ -59,8 +62,6 @@ use crate::rollout::{Rollout, clone_vec, finite};
 
 /// The checkpoint file inside the run directory's `checkpoint/` folder.
 pub const CHECKPOINT_FILE: &str = "model.safetensors";
-
-const FORMAT: &str = "kestrel-pg/run/1";
 
 /// What distinguishes PPO from TRPO inside the shared loop: the hyper-parameters that the
 /// loop reads, the optimizer, and the update after each rollout.
@@ -108,7 +109,10 @@ struct Progress<A> {
     next_ckpt: u64,
     stopped: bool,
     cursors: Vec<EpisodeCursor<A>>,
+    /// Evaluations so far (the episode log stays in the run directory's progress.csv).
     log: RunLog,
+    /// Episodes already written to progress.csv.
+    episodes_logged: u64,
 }
 
 /// A PPO or TRPO training run: create it with [`PgTrainer::new`] (or rebuild it from a
@@ -134,6 +138,7 @@ pub struct PgTrainer<E: Env, C> {
     start: Instant,
     wall_offset: f64,
     s: Progress<E::Action>,
+    episodes: Vec<EpisodeRecord>,
 }
 
 impl<E: Env, C: std::fmt::Debug> std::fmt::Debug for PgTrainer<E, C> {
@@ -147,17 +152,15 @@ impl<E: Env, C: std::fmt::Debug> std::fmt::Debug for PgTrainer<E, C> {
 }
 
 fn json(v: &impl Serialize) -> Result<String> {
-    serde_json::to_string(v).map_err(|e| PgError::Checkpoint(e.to_string()))
-}
-
-fn meta<'a>(ck: &'a Checkpoint, key: &str) -> Result<&'a str> {
-    ck.metadata(key)
-        .ok_or_else(|| PgError::Checkpoint(format!("missing metadata `{key}`")))
+    serde_json::to_string(v).map_err(|e| CheckpointError::corrupt(CHECKPOINT_FILE, e).into())
 }
 
 fn parse_meta<T: DeserializeOwned>(ck: &Checkpoint, key: &str) -> Result<T> {
-    serde_json::from_str(meta(ck, key)?)
-        .map_err(|e| PgError::Checkpoint(format!("metadata `{key}`: {e}")))
+    Ok(kestrel_core::offpolicy::parse_json(
+        CHECKPOINT_FILE,
+        key,
+        ck.metadata(key),
+    )?)
 }
 
 fn normalized(norm: Option<&ObsNorm>, o: &[f32]) -> Vec<f32> {
@@ -171,46 +174,15 @@ fn normalized(norm: Option<&ObsNorm>, o: &[f32]) -> Vec<f32> {
     }
 }
 
-/// Reads the checkpoint of the run in `opts.run_dir`.
-pub fn read_checkpoint(opts: &TrainOptions) -> Result<Vec<u8>> {
-    let Some(dir) = &opts.run_dir else {
-        return Err(PgError::Checkpoint(
-            "resume needs TrainOptions::run_dir".into(),
-        ));
-    };
-    let p = dir.join("checkpoint").join(CHECKPOINT_FILE);
-    std::fs::read(&p).map_err(|e| PgError::Checkpoint(format!("{}: {e}", p.display())))
-}
-
-/// Parses checkpoint bytes, checking the format and the learner.
-fn parse_checkpoint(bytes: &[u8], algo: &str) -> Result<Checkpoint> {
-    let ck = Checkpoint::from_bytes(bytes)
-        .map_err(|e| PgError::Checkpoint(format!("not a readable safetensors file: {e}")))?;
-    match ck.metadata("format") {
-        Some(FORMAT) => {}
-        other => {
-            return Err(PgError::Checkpoint(format!(
-                "format is {other:?}, expected {FORMAT:?} (a run checkpoint of kestrel-pg)"
-            )));
-        }
+/// The number of env copies of the run a checkpoint holds (a vector env of that many
+/// copies restores it).
+pub fn checkpoint_n_envs(ck: &RunCheckpoint) -> Result<usize> {
+    #[derive(serde::Deserialize)]
+    struct Copies {
+        cursors: Vec<serde_json::Value>,
     }
-    let saved = meta(&ck, "algo")?;
-    if saved != algo {
-        return Err(PgError::Checkpoint(format!(
-            "the checkpoint is a {saved} run, not a {algo} run"
-        )));
-    }
-    Ok(ck)
-}
-
-/// The config and the number of env copies stored in a run checkpoint (to build a vector
-/// env of the right size before [`PgTrainer::restore`]).
-pub fn checkpoint_config<C: Algorithm>(bytes: &[u8]) -> Result<(C, usize)> {
-    let ck = parse_checkpoint(bytes, C::NAME)?;
-    let n = meta(&ck, "n_envs")?
-        .parse()
-        .map_err(|e| PgError::Checkpoint(format!("metadata `n_envs`: {e}")))?;
-    Ok((parse_meta(&ck, "config")?, n))
+    let c: Copies = ck.envelope()?.state()?;
+    Ok(c.cursors.len())
 }
 
 impl<E, C> PgTrainer<E, C>
@@ -286,60 +258,43 @@ where
                 stopped: false,
                 cursors: vec![EpisodeCursor::new(); n],
                 log: RunLog::new(),
+                episodes_logged: 0,
             },
+            episodes: Vec::new(),
         })
     }
 
-    /// Rebuilds a run from [`PgTrainer::checkpoint_bytes`], with a fresh vector env of the
-    /// same envs and as many copies. `opts` must have the run's seed (checked); with a
-    /// `run_dir` it is reopened and its logs appended to. `total_steps` may differ (a
-    /// linear learning-rate schedule then follows the new budget).
-    ///
-    /// A truncated, corrupt or foreign checkpoint, a checkpoint of the other learner or of
-    /// other spaces, and envs that do not replay to the saved observations are errors.
+    /// Rebuilds a run from its checkpoint, with a fresh vector env of as many copies
+    /// ([`checkpoint_n_envs`]) and a fresh eval env. `config`, `opts.seed` and the spaces
+    /// must be the run's; each mismatch is an error naming it. `opts.run_dir`, if set, is
+    /// reopened: rows logged after the checkpoint are dropped and the episode log is read
+    /// back. Going on from here equals the uninterrupted run bit for bit.
     pub fn restore(
-        bytes: &[u8],
+        config: &C,
+        ck: &RunCheckpoint,
         venv: VecEnv<E>,
         eval_env: E,
         opts: &TrainOptions,
     ) -> Result<Self> {
-        let ck = parse_checkpoint(bytes, C::NAME)?;
-        let config: C = parse_meta(&ck, "config")?;
         config.validate()?;
-        let seed: u64 = meta(&ck, "seed")?
-            .parse()
-            .map_err(|e| PgError::Checkpoint(format!("metadata `seed`: {e}")))?;
-        if seed != opts.seed {
-            return Err(PgError::Checkpoint(format!(
-                "the checkpoint's run has seed {seed}, TrainOptions::seed is {}",
-                opts.seed
-            )));
-        }
-        let agent = PgAgent::<E::Action>::from_checkpoint(&ck, 0)?;
-        if &agent.action_space != venv.action_space() {
-            return Err(PgError::Checkpoint(format!(
-                "the checkpoint's action space {:?} is not the env's {:?}",
-                agent.action_space,
-                venv.action_space()
-            )));
-        }
-        let layout = ObsLayout::from_space(venv.observation_space())?;
-        if layout != agent.model.layout {
-            return Err(PgError::Checkpoint(format!(
-                "the checkpoint's observation layout {:?} is not the env's {layout:?}",
-                agent.model.layout
-            )));
-        }
+        let envelope = ck.verify(
+            C::NAME,
+            opts.seed,
+            &json(config)?,
+            &format!("{:?}", venv.observation_space()),
+            &format!("{:?}", venv.action_space()),
+        )?;
+        let progress: Progress<E::Action> = envelope.state()?;
+        let model_ck = Checkpoint::from_bytes(ck.part(CHECKPOINT_FILE)?)
+            .map_err(|e| CheckpointError::corrupt(CHECKPOINT_FILE, e))?;
+        let agent = PgAgent::<E::Action>::from_checkpoint(&model_ck, 0)?;
         let model = agent.model;
         let mut adam = config.optimizer(&model)?;
-        ck.restore_adam("adam.", &mut adam)
-            .map_err(|e| PgError::Checkpoint(format!("optimizer state: {e}")))?;
-        let progress: Progress<E::Action> = parse_meta(&ck, "progress")?;
-        let act_rng = parse_meta::<RngState>(&ck, "act_rng")?.restore()?;
-        let mb_rng = parse_meta::<RngState>(&ck, "mb_rng")?.restore()?;
-        let wall: f64 = meta(&ck, "wall_time")?
-            .parse()
-            .map_err(|e| PgError::Checkpoint(format!("metadata `wall_time`: {e}")))?;
+        model_ck
+            .restore_adam("adam.", &mut adam)
+            .map_err(|e| CheckpointError::corrupt(format!("{CHECKPOINT_FILE} (optimizer)"), e))?;
+        let act_rng = parse_meta::<RngState>(&model_ck, "train.act_rng")?.restore()?;
+        let mb_rng = parse_meta::<RngState>(&model_ck, "train.mb_rng")?.restore()?;
         let seeds = SeedStream::new(opts.seed);
         let mut venv = venv.seed_every_episode();
         let raw_obs = venv.restore_episodes(seeds.seed("env"), &progress.cursors)?;
@@ -348,13 +303,16 @@ where
             .iter()
             .map(|o| normalized(norm.as_ref(), o))
             .collect();
-        let run = match &opts.run_dir {
-            Some(dir) => Some(RunDir::resume_at(dir, progress.steps)?),
-            None => None,
+        let (run, episodes) = match &opts.run_dir {
+            Some(dir) => (
+                Some(RunDir::resume_at(dir, progress.steps)?),
+                read_episode_log(&dir.join("progress.csv"), progress.episodes_logged)?,
+            ),
+            None => (None, Vec::new()),
         };
         Ok(Self {
             head: model.pi.head,
-            config,
+            config: config.clone(),
             venv,
             eval_env,
             model,
@@ -368,8 +326,9 @@ where
             seeds,
             run,
             start: Instant::now(),
-            wall_offset: wall,
+            wall_offset: envelope.wall_time(),
             s: progress,
+            episodes,
         })
     }
 
@@ -533,11 +492,12 @@ where
                     self.s.episodes += 1;
                     if let Some(run) = &mut self.run {
                         run.log_episode(&rec)?;
+                        self.s.episodes_logged += 1;
                     }
                     if cb.on_episode(&rec) == Control::Stop {
                         self.s.stopped = true;
                     }
-                    self.s.log.push_episode(&rec);
+                    self.episodes.push(rec);
                 }
                 if cb.on_step(self.s.steps) == Control::Stop {
                     self.s.stopped = true;
@@ -569,36 +529,31 @@ where
         let head = self.head;
         let norm = self.norm.clone();
         let model = &mut self.model;
-        let mut err: Option<PgError> = None;
         let mut buf = Vec::new();
-        let fallback = head.mode(&vec![0.0; head.outputs()]);
-        let rec = evaluate(
+        let rec = try_evaluate(
             &mut self.eval_env,
-            |o: &Vec<f32>| {
-                let res = (|| -> Result<Vec<f32>> {
-                    if let Some(nm) = &norm {
-                        nm.normalize_into(o, &mut buf);
-                    } else {
-                        buf.clear();
-                        buf.extend_from_slice(o);
-                    }
-                    let x = Tensor::from_slice(&[1, buf.len()], &buf)?;
-                    let out = model.pi.net.predict(&x)?;
-                    Ok(head.mode(out.row(0)))
-                })();
-                let flat = res.unwrap_or_else(|e| {
-                    err.get_or_insert(e);
-                    fallback.clone()
-                });
-                <E::Action as PgAction>::from_flat(&flat, &space)
+            |o: &Vec<f32>| -> Result<E::Action> {
+                if let Some(nm) = &norm {
+                    nm.normalize_into(o, &mut buf);
+                } else {
+                    buf.clear();
+                    buf.extend_from_slice(o);
+                }
+                let x = Tensor::from_slice(&[1, buf.len()], &buf)?;
+                let out = model.pi.net.predict(&x)?;
+                Ok(<E::Action as PgAction>::from_flat(
+                    &head.mode(out.row(0)),
+                    &space,
+                ))
             },
             self.opts.eval_episodes,
             self.seeds.seed("eval"),
             self.s.steps,
-        )?;
-        if let Some(e) = err {
-            return Err(e);
-        }
+        )
+        .map_err(|e| match e {
+            EvalError::Policy(e) => e,
+            EvalError::Env(e) => PgError::Env(e),
+        })?;
         self.log_eval(&rec, cb)
     }
 
@@ -640,42 +595,48 @@ where
             steps: self.s.steps,
             episodes: self.s.episodes,
             evals: self.s.log.evals(),
-            episodes_log: self.s.log.episodes(),
+            episodes_log: self.episodes.clone(),
             wall_time: self.wall(),
             stopped_early: self.s.stopped,
         }
     }
 
-    /// The whole run state as the bytes of one safetensors file: the agent's weights and
-    /// metadata (so [`PgAgent::load`] reads it), the optimizer, and the loop state.
-    pub fn checkpoint_bytes(&self) -> Result<Vec<u8>> {
+    /// The whole run state: one part, [`CHECKPOINT_FILE`] (the agent's weights and
+    /// metadata, so that [`PgAgent::load`] reads it, the optimizer and both generators),
+    /// and kestrel-core's envelope with the loop state.
+    pub fn checkpoint(&self) -> Result<RunCheckpoint> {
         let mut ck = self.agent()?.to_checkpoint()?;
         ck.add_adam("adam.", &self.adam)?;
+        ck.set_metadata("train.act_rng", json(&RngState::of(&self.act_rng))?);
+        ck.set_metadata("train.mb_rng", json(&RngState::of(&self.mb_rng))?);
         let mut progress = self.s.clone();
         for (c, o) in progress.cursors.iter_mut().zip(&self.raw_obs) {
             c.set_obs(o);
         }
-        ck.set_metadata("format", FORMAT);
-        ck.set_metadata("algo", C::NAME);
-        ck.set_metadata("config", json(&self.config)?);
-        ck.set_metadata("seed", self.opts.seed.to_string());
-        ck.set_metadata("n_envs", self.venv.len().to_string());
-        ck.set_metadata("progress", json(&progress)?);
-        ck.set_metadata("act_rng", json(&RngState::of(&self.act_rng))?);
-        ck.set_metadata("mb_rng", json(&RngState::of(&self.mb_rng))?);
-        ck.set_metadata("wall_time", self.wall().to_string());
-        Ok(ck.to_bytes()?)
+        let mut run = RunCheckpoint::new();
+        run.add_part(CHECKPOINT_FILE, ck.to_bytes()?);
+        let state = serde_json::to_value(&progress)
+            .map_err(|e| CheckpointError::corrupt("run.json (state)", e))?;
+        let mut envelope = RunEnvelope::new(
+            C::NAME,
+            self.opts.seed,
+            json(&self.config)?,
+            format!("{:?}", self.venv.observation_space()),
+            format!("{:?}", self.venv.action_space()),
+            state,
+        );
+        envelope.wall_bits = self.wall().to_bits();
+        run.seal(envelope)?;
+        Ok(run)
     }
 
-    /// Writes the checkpoint into the run directory (`checkpoint/model.safetensors`,
+    /// Writes the checkpoint into the run directory (the part, then `run.json`, each
     /// atomically).
     pub fn write_checkpoint(&self) -> Result<()> {
         let Some(run) = &self.run else {
-            return Err(PgError::Checkpoint(
-                "no run directory (TrainOptions::run_dir) to write to".into(),
-            ));
+            return Err(CheckpointError::NoRunDir.into());
         };
-        run.write_checkpoint(CHECKPOINT_FILE, &self.checkpoint_bytes()?)?;
+        self.checkpoint()?.write(run.path())?;
         Ok(())
     }
 
@@ -702,13 +663,68 @@ where
     }
 }
 
-/// Trains `config` on `venv` from scratch: new, run, finish.
-pub fn train_vec<E, C>(
+// ---------------------------------------------------------------------------------------
+// The entry points: the same family as kestrel-core's off-policy ones
+// ---------------------------------------------------------------------------------------
+
+/// A new run of `config` (PPO or TRPO) on `config.n_envs()` clones of `env`.
+pub fn trainer<C, E>(
+    config: &C,
+    env: E,
+    eval_env: E,
+    opts: &TrainOptions,
+) -> Result<PgTrainer<E, C>>
+where
+    E: Env<Obs = Vec<f32>> + Clone + Send,
+    E::Action: PgAction,
+    C: Algorithm,
+{
+    config.validate()?;
+    PgTrainer::new(config, clone_vec(env, config.n_envs())?, eval_env, opts)
+}
+
+/// Trains `config` on `config.n_envs()` clones of `env`, evaluating on `eval_env`.
+pub fn train<C, E>(
+    config: &C,
+    env: E,
+    eval_env: E,
+    opts: &TrainOptions,
+) -> Result<(PgAgent<E::Action>, TrainReport)>
+where
+    E: Env<Obs = Vec<f32>> + Clone + Send,
+    E::Action: PgAction,
+    C: Algorithm,
+{
+    train_with_callbacks(config, env, eval_env, opts, &mut [])
+}
+
+/// [`train`] with callbacks (early stopping, progress).
+pub fn train_with_callbacks<C, E>(
+    config: &C,
+    env: E,
+    eval_env: E,
+    opts: &TrainOptions,
+    callbacks: &mut [&mut dyn Callback],
+) -> Result<(PgAgent<E::Action>, TrainReport)>
+where
+    E: Env<Obs = Vec<f32>> + Clone + Send,
+    E::Action: PgAction,
+    C: Algorithm,
+{
+    let mut t = trainer(config, env, eval_env, opts)?;
+    let mut cb = Callbacks(callbacks);
+    t.run(&mut cb)?;
+    t.finish(&mut cb)
+}
+
+/// [`train_with_callbacks`] on a vector env built by the caller (its length overrides
+/// `config.n_envs()`).
+pub fn train_vec<C, E>(
     config: &C,
     venv: VecEnv<E>,
     eval_env: E,
     opts: &TrainOptions,
-    callback: &mut dyn Callback,
+    callbacks: &mut [&mut dyn Callback],
 ) -> Result<(PgAgent<E::Action>, TrainReport)>
 where
     E: Env<Obs = Vec<f32>> + Send,
@@ -716,45 +732,60 @@ where
     C: Algorithm,
 {
     let mut t = PgTrainer::new(config, venv, eval_env, opts)?;
-    t.run(callback)?;
-    t.finish(callback)
+    let mut cb = Callbacks(callbacks);
+    t.run(&mut cb)?;
+    t.finish(&mut cb)
 }
 
-/// Trains `config` on `config.n_envs()` clones of `env`.
-pub fn train_cloned<E, C>(
+/// Rebuilds a run from a checkpoint on as many clones of `env` as it has copies.
+pub fn restore<C, E>(
+    config: &C,
+    ck: &RunCheckpoint,
+    env: E,
+    eval_env: E,
+    opts: &TrainOptions,
+) -> Result<PgTrainer<E, C>>
+where
+    E: Env<Obs = Vec<f32>> + Clone + Send,
+    E::Action: PgAction,
+    C: Algorithm,
+{
+    let venv = clone_vec(env, checkpoint_n_envs(ck)?)?;
+    PgTrainer::restore(config, ck, venv, eval_env, opts)
+}
+
+/// Resumes the run in `opts.run_dir` from its checkpoint and trains to
+/// `opts.total_steps`; the result equals the uninterrupted run bit for bit.
+pub fn resume<C, E>(
     config: &C,
     env: E,
     eval_env: E,
     opts: &TrainOptions,
-    callback: &mut dyn Callback,
 ) -> Result<(PgAgent<E::Action>, TrainReport)>
 where
     E: Env<Obs = Vec<f32>> + Clone + Send,
     E::Action: PgAction,
     C: Algorithm,
 {
-    config.validate()?;
-    let venv = clone_vec(env, config.n_envs())?;
-    train_vec(config, venv, eval_env, opts, callback)
+    resume_with_callbacks(config, env, eval_env, opts, &mut [])
 }
 
-/// Resumes the run in `opts.run_dir` from its checkpoint, on as many clones of `env` as
-/// the checkpoint's config has copies, and trains to `opts.total_steps`.
-pub fn resume_cloned<E, C>(
+/// [`resume`] with callbacks.
+pub fn resume_with_callbacks<C, E>(
+    config: &C,
     env: E,
     eval_env: E,
     opts: &TrainOptions,
-    callback: &mut dyn Callback,
+    callbacks: &mut [&mut dyn Callback],
 ) -> Result<(PgAgent<E::Action>, TrainReport)>
 where
     E: Env<Obs = Vec<f32>> + Clone + Send,
     E::Action: PgAction,
     C: Algorithm,
 {
-    let bytes = read_checkpoint(opts)?;
-    let (_, n_envs) = checkpoint_config::<C>(&bytes)?;
-    let venv = clone_vec(env, n_envs)?;
-    let mut t = PgTrainer::<E, C>::restore(&bytes, venv, eval_env, opts)?;
-    t.run(callback)?;
-    t.finish(callback)
+    let ck = read_run_checkpoint(opts)?;
+    let mut t = restore(config, &ck, env, eval_env, opts)?;
+    let mut cb = Callbacks(callbacks);
+    t.run(&mut cb)?;
+    t.finish(&mut cb)
 }

@@ -13,23 +13,23 @@
 //! conjugate gradient (Appendix C) and `β = sqrt(2δ / sᵀFs)`, then shrunk by a line search
 //! until the surrogate improves and the KL constraint holds.
 
-use kestrel_core::vector::VecEnv;
-use kestrel_core::{Callback, Env, KRng, TrainOptions, TrainReport};
+use kestrel_core::KRng;
 use kestrel_nn::{Adam, AdamConfig, Parameters, Tensor};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PgError, Result, ensure};
 use crate::gae::gae;
-use crate::policy::{ActorCritic, NetConfig, PgAction, PgAgent, Policy};
+use crate::policy::{ActorCritic, NetConfig, Policy};
 use crate::ppo::normalize;
-use crate::rollout::{NoCallback, Rollout, finite, gather};
-use crate::trainer::{self, Algorithm};
+use crate::rollout::{Rollout, finite, gather};
+use crate::trainer::Algorithm;
 
 /// TRPO hyper-parameters. `Default` is sb3-contrib's `TRPO` ("(SB3)"); the paper's values
 /// are marked "(paper)".
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct TrpoConfig {
     /// Parallel envs (SB3: 1).
     pub n_envs: usize,
@@ -486,63 +486,4 @@ impl Algorithm for TrpoConfig {
     ) -> Result<()> {
         trpo_update(self, model, adam, rollout, rng, step).map(|_| ())
     }
-}
-
-/// Trains TRPO on `config.n_envs` clones of `env`, evaluating on `eval_env`.
-pub fn train<E>(
-    config: &TrpoConfig,
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-) -> Result<(PgAgent<E::Action>, TrainReport)>
-where
-    E: Env<Obs = Vec<f32>> + Clone + Send,
-    E::Action: PgAction,
-{
-    train_with_callback(config, env, eval_env, opts, &mut NoCallback)
-}
-
-/// [`train`] with a callback (early stopping, custom logging).
-pub fn train_with_callback<E>(
-    config: &TrpoConfig,
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-    callback: &mut dyn Callback,
-) -> Result<(PgAgent<E::Action>, TrainReport)>
-where
-    E: Env<Obs = Vec<f32>> + Clone + Send,
-    E::Action: PgAction,
-{
-    trainer::train_cloned(config, env, eval_env, opts, callback)
-}
-
-/// [`train`] on a vector env built by the caller (its length overrides `config.n_envs`).
-pub fn train_vec<E>(
-    config: &TrpoConfig,
-    venv: VecEnv<E>,
-    eval_env: E,
-    opts: &TrainOptions,
-    callback: &mut dyn Callback,
-) -> Result<(PgAgent<E::Action>, TrainReport)>
-where
-    E: Env<Obs = Vec<f32>> + Send,
-    E::Action: PgAction,
-{
-    trainer::train_vec(config, venv, eval_env, opts, callback)
-}
-
-/// Resumes the TRPO run in `opts.run_dir` from its checkpoint (on clones of `env`)
-/// and trains to `opts.total_steps`; the result equals the uninterrupted run bit for bit.
-/// For a caller-built vector env use [`PgTrainer::restore`](crate::PgTrainer::restore).
-pub fn resume<E>(
-    env: E,
-    eval_env: E,
-    opts: &TrainOptions,
-) -> Result<(PgAgent<E::Action>, TrainReport)>
-where
-    E: Env<Obs = Vec<f32>> + Clone + Send,
-    E::Action: PgAction,
-{
-    trainer::resume_cloned::<E, TrpoConfig>(env, eval_env, opts, &mut NoCallback)
 }

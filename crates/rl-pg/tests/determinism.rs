@@ -3,8 +3,8 @@
 use kestrel_classic::{make_cartpole, make_pendulum};
 use kestrel_core::TrainOptions;
 use kestrel_nn::Parameters;
-use kestrel_pg::ppo::{self, PpoConfig};
-use kestrel_pg::trpo::{self, TrpoConfig};
+use kestrel_pg::ppo::PpoConfig;
+use kestrel_pg::trpo::TrpoConfig;
 use kestrel_pg::{PgAgent, PgError};
 
 fn opts(seed: u64) -> TrainOptions {
@@ -22,7 +22,8 @@ fn same_seed_gives_identical_curves() {
     let mut cfg = PpoConfig::pendulum();
     cfg.n_steps = 128;
     cfg.normalize_obs = true;
-    let run = |seed| ppo::train(&cfg, make_pendulum(), make_pendulum(), &opts(seed)).unwrap();
+    let run =
+        |seed| kestrel_pg::train(&cfg, make_pendulum(), make_pendulum(), &opts(seed)).unwrap();
     let (a1, r1) = run(3);
     let (a2, r2) = run(3);
     let (a3, r3) = run(4);
@@ -39,7 +40,7 @@ fn same_seed_gives_identical_curves() {
 
     let mut tc = TrpoConfig::cartpole();
     tc.n_steps = 256;
-    let t = |seed| trpo::train(&tc, make_cartpole(), make_cartpole(), &opts(seed)).unwrap();
+    let t = |seed| kestrel_pg::train(&tc, make_cartpole(), make_cartpole(), &opts(seed)).unwrap();
     let (b1, s1) = t(5);
     let (b2, s2) = t(5);
     assert_eq!(rets(&s1), rets(&s2));
@@ -56,7 +57,7 @@ fn save_and_load_round_trip() {
     let mut cfg = PpoConfig::pendulum();
     cfg.n_steps = 256;
     cfg.normalize_obs = true;
-    let (mut agent, _) = ppo::train(&cfg, make_pendulum(), make_pendulum(), &o).unwrap();
+    let (mut agent, _) = kestrel_pg::train(&cfg, make_pendulum(), make_pendulum(), &o).unwrap();
     let path = dir.path().join("agent.safetensors");
     agent.save(&path).unwrap();
     let mut back: PgAgent<Vec<f32>> = PgAgent::load(&path).unwrap();
@@ -84,14 +85,14 @@ fn save_and_load_round_trip() {
     let mut bad = PpoConfig::default();
     bad.clip_range = -1.0;
     assert!(matches!(
-        ppo::train(&bad, make_pendulum(), make_pendulum(), &opts(0)),
-        Err(PgError::Config {
+        kestrel_pg::train(&bad, make_pendulum(), make_pendulum(), &opts(0)),
+        Err(PgError::Config(kestrel_core::ConfigError::Range {
             field: "clip_range",
             ..
-        })
+        }))
     ));
     assert!(matches!(
-        ppo::train(
+        kestrel_pg::train(
             &PpoConfig::default(),
             make_pendulum(),
             make_pendulum(),

@@ -3,10 +3,10 @@
 //! deterministic episodes) reaches its threshold. `examples/seeds.rs` records all seeds.
 
 use kestrel_classic::{make_cartpole, make_pendulum};
+use kestrel_core::StopAtReturn;
 use kestrel_core::{TrainOptions, TrainReport};
-use kestrel_pg::StopOnReturn;
-use kestrel_pg::ppo::{self, PpoConfig};
-use kestrel_pg::trpo::{self, TrpoConfig};
+use kestrel_pg::ppo::PpoConfig;
+use kestrel_pg::trpo::TrpoConfig;
 
 fn opts(seed: u64, total: u64, every: u64) -> TrainOptions {
     TrainOptions {
@@ -39,13 +39,13 @@ fn two_of_three(threshold: f64, mut run: impl FnMut(u64) -> TrainReport) {
 #[test]
 fn ppo_solves_cartpole_2_of_3_seeds() {
     two_of_three(475.0, |seed| {
-        let mut stop = StopOnReturn { threshold: 475.0 };
-        ppo::train_with_callback(
+        let mut stop = StopAtReturn(475.0);
+        kestrel_pg::train_with_callbacks(
             &PpoConfig::cartpole(),
             make_cartpole(),
             make_cartpole(),
             &opts(seed, 100_000, 4096),
-            &mut stop,
+            &mut [&mut stop],
         )
         .unwrap()
         .1
@@ -55,13 +55,13 @@ fn ppo_solves_cartpole_2_of_3_seeds() {
 #[test]
 fn trpo_solves_cartpole_2_of_3_seeds() {
     two_of_three(475.0, |seed| {
-        let mut stop = StopOnReturn { threshold: 475.0 };
-        trpo::train_with_callback(
+        let mut stop = StopAtReturn(475.0);
+        kestrel_pg::train_with_callbacks(
             &TrpoConfig::cartpole(),
             make_cartpole(),
             make_cartpole(),
             &opts(seed, 100_000, 4096),
-            &mut stop,
+            &mut [&mut stop],
         )
         .unwrap()
         .1
@@ -71,13 +71,13 @@ fn trpo_solves_cartpole_2_of_3_seeds() {
 #[test]
 fn ppo_solves_pendulum_2_of_3_seeds() {
     two_of_three(-300.0, |seed| {
-        let mut stop = StopOnReturn { threshold: -300.0 };
-        ppo::train_with_callback(
+        let mut stop = StopAtReturn(-300.0);
+        kestrel_pg::train_with_callbacks(
             &PpoConfig::pendulum(),
             make_pendulum(),
             make_pendulum(),
             &opts(seed, 200_000, 8192),
-            &mut stop,
+            &mut [&mut stop],
         )
         .unwrap()
         .1

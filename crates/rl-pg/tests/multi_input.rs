@@ -4,13 +4,11 @@
 //! needs both the image and the vector.
 
 use kestrel_core::seed::rng_from_seed;
-use kestrel_core::{BoxSpace, Env, EnvError, Info, KRng, Space, Step, TrainOptions};
+use kestrel_core::{BoxSpace, Env, EnvError, Info, KRng, Space, Step, StopAtReturn, TrainOptions};
 use kestrel_nn::{Parameters, Tensor};
-use kestrel_pg::rollout::{NoCallback, clone_vec};
-use kestrel_pg::trpo::{self, TrpoConfig, fisher_vector_product};
-use kestrel_pg::{
-    ActorCritic, Head, NetConfig, ObsLayout, PgNet, PgTrainer, PpoConfig, StopOnReturn, ppo,
-};
+use kestrel_pg::rollout::clone_vec;
+use kestrel_pg::trpo::{TrpoConfig, fisher_vector_product};
+use kestrel_pg::{ActorCritic, Head, NetConfig, ObsLayout, PgNet, PgTrainer, PpoConfig};
 use rand::Rng;
 
 /// The smallest image the Nature CNN takes (8×8/4 → 8, 4×4/2 → 3, 3×3/1 → 1).
@@ -378,13 +376,13 @@ fn spot_opts(total: u64, seed: u64) -> TrainOptions {
 
 #[test]
 fn ppo_learns_where_the_square_is() {
-    let mut stop = StopOnReturn { threshold: 7.5 };
-    let (mut agent, r) = ppo::train_with_callback(
+    let mut stop = StopAtReturn(7.5);
+    let (mut agent, r) = kestrel_pg::train_with_callbacks(
         &spot_config(),
         Spot::new(),
         Spot::new(),
         &spot_opts(6_144, 0),
-        &mut stop,
+        &mut [&mut stop],
     )
     .unwrap();
     let best = r.best_eval_return().unwrap();
@@ -424,21 +422,26 @@ fn trpo_runs_and_resumes_on_image_vector_observations() {
     c.n_steps = 48;
     c.n_critic_updates = 2;
     let o = spot_opts(288, 3);
-    let (a_full, r_full) = trpo::train(&c, Spot::new(), Spot::new(), &o).unwrap();
+    let (a_full, r_full) = kestrel_pg::train(&c, Spot::new(), Spot::new(), &o).unwrap();
     assert_eq!(r_full.steps, 288);
     let mut t = PgTrainer::new(&c, clone_vec(Spot::new(), 2).unwrap(), Spot::new(), &o).unwrap();
-    t.run_updates(1, &mut NoCallback).unwrap();
-    let ck = t.checkpoint_bytes().unwrap();
+    t.run_updates(1, &mut kestrel_core::harness::Callbacks(&mut []))
+        .unwrap();
+    let ck = t.checkpoint().unwrap();
     drop(t);
     let mut t = PgTrainer::<Spot, TrpoConfig>::restore(
+        &c,
         &ck,
         clone_vec(Spot::new(), 2).unwrap(),
         Spot::new(),
         &o,
     )
     .unwrap();
-    t.run(&mut NoCallback).unwrap();
-    let (a_res, r_res) = t.finish(&mut NoCallback).unwrap();
+    t.run(&mut kestrel_core::harness::Callbacks(&mut []))
+        .unwrap();
+    let (a_res, r_res) = t
+        .finish(&mut kestrel_core::harness::Callbacks(&mut []))
+        .unwrap();
     let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
     assert_eq!(
         bits(a_full.model.flat_params()),

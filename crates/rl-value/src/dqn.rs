@@ -61,6 +61,7 @@ pub enum TargetRule {
 /// How the target network θ⁻ follows the online network θ.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub enum TargetUpdate {
     /// θ⁻ ← θ every `every` env steps (Mnih et al. 2015; SB3's `target_update_interval`).
     Hard {
@@ -79,6 +80,7 @@ pub enum TargetUpdate {
 /// The loss ℓ applied to the TD error δ = Q(s, a) − y.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub enum TdLoss {
     /// Huber loss with threshold `delta` (Mnih et al. 2015 clip the error to [−1, 1], which is
     /// Huber with δ = 1; SB3's `smooth_l1_loss`).
@@ -93,6 +95,7 @@ pub enum TdLoss {
 /// Early stopping on no improvement of the evaluation return (the thesis rule, docs/papers.md
 /// §3: an evaluation every 500 steps, patience 10, not before 40 000 steps).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct EarlyStop {
     /// Evaluations without improvement before stopping.
     pub patience: usize,
@@ -121,6 +124,7 @@ pub const KINODYNAMIC_SMALL_STEPS: u64 = 300_000;
 /// (§5) and [`DqnConfig::cartpole`] (rl-zoo's tuned CartPole-v1 values).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub struct DqnConfig {
     /// DQN or Double DQN target (paper: DQN).
     pub target: TargetRule,

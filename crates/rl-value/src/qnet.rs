@@ -24,6 +24,7 @@ pub use kestrel_core::ObsLayout;
 
 /// Sizes of a Q-network.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct QNetConfig {
     /// Hidden widths of the MLP for vector observations (§4, paper: 4 × 512).
     pub hidden: Vec<usize>,

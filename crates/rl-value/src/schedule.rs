@@ -7,6 +7,7 @@ use crate::error::{ValueError, config_err};
 /// How ε evolves with the env step `t` over a run of `T` total steps.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
+#[serde(deny_unknown_fields)]
 pub enum EpsilonSchedule {
     /// ε(t) = start + (end − start) · min(1, t / (fraction · T)): linear over the first
     /// `fraction` of training, then constant (Mnih et al. 2015; SB3's
