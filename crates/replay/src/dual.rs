@@ -10,7 +10,7 @@ use crate::codec::{self, KIND_DUAL, Reader, Writer};
 use crate::error::{ReplayError, config_err};
 use crate::nstep::NStep;
 use crate::prioritized::{PerConfig, PerIndex, update_from_batch};
-use crate::storage::{Batch, Part, ReplayConfig, Storage, Transition};
+use crate::storage::{Batch, BufferId, Part, ReplayConfig, SampledFrom, Storage, Transition};
 use crate::uniform::sample_uniform_rows;
 
 /// How long transitions wait before they are assigned to a side.
@@ -47,7 +47,8 @@ pub struct DualGoalConfig {
     pub act_dim: usize,
     /// The holding window.
     pub window: Window,
-    /// Fraction β of each batch drawn from the failure side: n_failure = round(β·m).
+    /// Fraction β of each batch drawn from the failure side: n_failure = round(β·m), see
+    /// [`failure_rows`](Self::failure_rows) for the exact rounding.
     pub failure_ratio: f64,
     /// Sampling of the success side.
     pub success_sampling: SuccessSampling,
@@ -109,6 +110,24 @@ impl DualGoalConfig {
     }
 
     /// n_failure = round(β·m), the failure rows of a batch of `m` when both sides hold data.
+    ///
+    /// Exactly: β·m is the `f64` product `failure_ratio * (m as f64)`, rounded once, and
+    /// the rounding to a whole row is [`f64::round`], which takes halves away from zero
+    /// (up, here): β = 0.5 gives 2 failure rows of 3, and β = 0.05 gives 2 of 30
+    /// (β·m = 1.5). Since β is a binary fraction, a product meant to be a half can land
+    /// just off it: 0.29 · 50 is 14.499999999999998 in `f64`, so 14 rows, not 15, and
+    /// 0.07 · 50 is 3.5000000000000004, so 4. The result is at most `m`.
+    ///
+    /// ```
+    /// use kestrel_replay::DualGoalConfig;
+    /// let mut c = DualGoalConfig::gdrb(100, 1, 1);
+    /// c.failure_ratio = 0.5;
+    /// assert_eq!(c.failure_rows(3), 2);
+    /// c.failure_ratio = 0.29;
+    /// assert_eq!(c.failure_rows(50), 14);
+    /// c.failure_ratio = 0.07;
+    /// assert_eq!(c.failure_rows(50), 4);
+    /// ```
     pub fn failure_rows(&self, m: usize) -> usize {
         ((self.failure_ratio * m as f64).round() as usize).min(m)
     }
@@ -144,7 +163,8 @@ pub struct DualGoalCounts {
 /// Call [`push`](Self::push) for every step and [`end_episode`](Self::end_episode) with
 /// the outcome after the last step of each episode. A batch of m rows takes
 /// n_failure = round(β·m) rows uniformly from the failure side and the rest from the
-/// success side (by PER or uniformly). If one side is empty, all rows come from the
+/// success side (by PER or uniformly); the product is taken in `f64` and halves round up
+/// ([`DualGoalConfig::failure_rows`] has the exact rule). If one side is empty, all rows come from the
 /// other. Priority updates go only to success rows.
 ///
 /// Episode boundaries are kept on each side, so n-step targets never join the part of
@@ -193,6 +213,7 @@ pub struct DualGoal {
     episode: u64,
     step: u32,
     counts: DualGoalCounts,
+    id: BufferId,
 }
 
 impl DualGoal {
@@ -204,7 +225,8 @@ impl DualGoal {
             SuccessSampling::Uniform => None,
         };
         let window = match cfg.window {
-            Window::Steps(a) => VecDeque::with_capacity(a),
+            // A window of any size is valid; only a small one is reserved up front.
+            Window::Steps(a) => VecDeque::with_capacity(a.min(1024)),
             Window::Episode => VecDeque::new(),
         };
         Ok(Self {
@@ -218,6 +240,7 @@ impl DualGoal {
             step: 0,
             counts: DualGoalCounts::default(),
             cfg,
+            id: BufferId::fresh(),
         })
     }
 
@@ -276,6 +299,32 @@ impl DualGoal {
     /// The current β of the success-side PER (`None` without PER).
     pub fn beta(&self) -> Option<f64> {
         self.per.as_ref().map(|p| p.cfg.beta_at(p.steps))
+    }
+
+    /// The β of the next sample's IS weights (`None` without PER): the same value as
+    /// [`beta`](Self::beta), under the name and signature every buffer type shares
+    /// ([`Prioritized::weight_beta`](crate::Prioritized::weight_beta)).
+    pub fn weight_beta(&self) -> Option<f64> {
+        self.beta()
+    }
+
+    /// Number of success-side PER samples so far, the β schedule's clock (`None`
+    /// without PER).
+    pub fn beta_step(&self) -> Option<u64> {
+        self.per.as_ref().map(|p| p.steps)
+    }
+
+    /// Sets the β schedule's clock of the success-side PER (no effect without PER).
+    pub fn set_beta_step(&mut self, step: u64) {
+        if let Some(p) = &mut self.per {
+            p.steps = step;
+        }
+    }
+
+    /// The smallest positive success-side priority (`None` without PER, or if no
+    /// stored success priority is positive).
+    pub fn min_priority(&self) -> Option<f64> {
+        self.per.as_ref()?.min_priority()
     }
 
     /// Adds a step of the current episode to the window (moving the window's oldest
@@ -380,10 +429,12 @@ impl DualGoal {
         batch: &mut Batch,
         rng: &mut R,
     ) -> Result<(), ReplayError> {
+        batch.source = SampledFrom(0);
         self.nstep.validate()?;
         self.success.check_batch(batch)?;
         let m = batch.len();
         if m == 0 {
+            self.id.stamp(batch);
             return Ok(());
         }
         let n_fail = match (self.success.is_empty(), self.failure.is_empty()) {
@@ -425,27 +476,42 @@ impl DualGoal {
             true,
             Part::Failure,
             rng,
-        )
+        )?;
+        self.id.stamp(batch);
+        Ok(())
     }
 
     /// Updates the success-side priorities of the success rows from their TD errors
     /// (one per batch row; failure rows are skipped, stale rows ignored). Returns the
-    /// number applied; 0 when the success side is uniform. Non-finite δ is an error.
+    /// number applied; 0 when the success side is uniform.
+    ///
+    /// The same errors as [`Prioritized::update_priorities`](crate::Prioritized::update_priorities),
+    /// also when the success side is uniform and no priority is kept: a batch this
+    /// buffer did not sample, a wrong length, or a non-finite δ in any row (failure rows
+    /// included) is an error, and nothing is applied.
     pub fn update_priorities(
         &mut self,
         batch: &Batch,
         td_errors: &[f32],
     ) -> Result<usize, ReplayError> {
+        self.id.check(batch)?;
         if let Some(per) = &mut self.per {
-            update_from_batch(per, &self.success, batch, td_errors, Part::Success)
-        } else if td_errors.len() == batch.len() {
-            Ok(0)
-        } else {
-            Err(ReplayError::Length {
+            return update_from_batch(per, &self.success, batch, td_errors, Part::Success);
+        }
+        if td_errors.len() != batch.len() {
+            return Err(ReplayError::Length {
                 field: "td_errors",
                 expected: batch.len(),
                 got: td_errors.len(),
-            })
+            });
+        }
+        match td_errors.iter().position(|td| !td.is_finite()) {
+            Some(index) => Err(ReplayError::NonFiniteTdError {
+                at: "batch row",
+                index,
+                value: td_errors[index],
+            }),
+            None => Ok(0),
         }
     }
 
@@ -588,6 +654,7 @@ impl DualGoal {
             episode,
             step,
             counts,
+            id: BufferId::fresh(),
         })
     }
 }

@@ -44,6 +44,42 @@ pub enum ReplayError {
         /// The value found.
         value: f64,
     },
+    /// A TD error passed to a priority update is NaN or infinite. Nothing was applied.
+    #[error("non-finite TD error {value} at {at} {index}")]
+    NonFiniteTdError {
+        /// What `index` counts: `"batch row"` or `"slot"`.
+        at: &'static str,
+        /// The batch row or the slot.
+        index: usize,
+        /// The value found.
+        value: f32,
+    },
+    /// A priority, given or computed from a TD error, is above the largest value a tree
+    /// or buffer keeps, `f64::MAX / (2 · capacity)`: a larger one could make the sum of
+    /// all priorities overflow to +∞. Nothing was applied.
+    #[error(
+        "priority {value} at {at} {index} is above the limit {limit} (f64::MAX / (2 * capacity), so that the total stays finite)"
+    )]
+    PriorityTooLarge {
+        /// What `index` counts: `"batch row"`, `"slot"` or `"leaf"`.
+        at: &'static str,
+        /// The batch row, slot or leaf.
+        index: usize,
+        /// The priority.
+        value: f64,
+        /// The largest priority accepted.
+        limit: f64,
+    },
+    /// A priority update got a batch that no `sample_into` has filled (a fresh
+    /// [`Batch`](crate::Batch), or one whose last sample failed). Nothing was applied.
+    #[error(
+        "batch was never filled by sample_into (or its last sample failed), so it names no sampled rows"
+    )]
+    UnsampledBatch,
+    /// A priority update got a batch sampled from another buffer. Slots and stamps of
+    /// two buffers can agree by chance, so such an update is refused. Nothing was applied.
+    #[error("batch was sampled from another buffer")]
+    ForeignBatch,
     /// An index is outside the tree or the buffer.
     #[error("index {index} is out of range 0..{len}")]
     IndexOutOfRange {

@@ -47,7 +47,9 @@ impl Default for NStep {
 /// The n-step target pieces of one sampled step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NStepTarget {
-    /// Σ_{k<n} γ^k r_{t+k}.
+    /// Σ_{k<n} γ^k r_{t+k}, summed in `f64` and rounded to `f32`, saturating at
+    /// ±`f32::MAX` (finite rewards near `f32::MAX` can sum past it; the batch never
+    /// holds an infinite reward).
     pub reward: f32,
     /// The horizon used.
     pub n: u32,
@@ -97,7 +99,7 @@ impl NStep {
             gk *= g;
             if m.terminated {
                 return NStepTarget {
-                    reward: acc as f32,
+                    reward: saturate(acc),
                     n: k,
                     discount: 0.0,
                     terminated: true,
@@ -116,7 +118,7 @@ impl NStep {
                 }
                 None => {
                     return NStepTarget {
-                        reward: acc as f32,
+                        reward: saturate(acc),
                         n: k,
                         discount: gk as f32,
                         terminated: false,
@@ -126,4 +128,10 @@ impl NStep {
             }
         }
     }
+}
+
+/// `x` as an `f32`, clamped to ±`f32::MAX` instead of rounding to ±∞.
+#[inline]
+fn saturate(x: f64) -> f32 {
+    x.clamp(-f64::from(f32::MAX), f64::from(f32::MAX)) as f32
 }

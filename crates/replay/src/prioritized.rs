@@ -7,8 +7,8 @@ use crate::codec::{self, KIND_PRIORITIZED, Reader, Writer};
 use crate::error::{ReplayError, config_err};
 use crate::nstep::NStep;
 use crate::pow::{pow, pow_in_place};
-use crate::storage::{Batch, Part, ReplayConfig, Storage, Transition};
-use crate::tree::{MinTree, SumTree, check_priority};
+use crate::storage::{Batch, BufferId, Part, ReplayConfig, SampledFrom, Storage, Transition};
+use crate::tree::{MinTree, SumTree, check_priority, value_limit};
 
 /// What the importance-sampling weights are divided by.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
@@ -33,7 +33,8 @@ pub struct PerConfig {
     /// Number of `sample_into` calls over which β goes linearly from β0 to 1
     /// (0: β = 1 from the start).
     pub beta_steps: u64,
-    /// ε added to |δ|, so that no updated item has zero priority. Finite, ≥ 0.
+    /// ε added to |δ|, so that no updated item has zero priority (unless ε^α
+    /// underflows to 0, as for α = 60 and ε = 1e-6). Finite, ≥ 0.
     pub eps: f64,
     /// How IS weights are normalized.
     pub weight_norm: WeightNorm,
@@ -97,6 +98,9 @@ pub(crate) struct PerIndex {
     pub(crate) min: MinTree,
     pub(crate) cfg: PerConfig,
     pub(crate) max_priority: f64,
+    /// The largest priority accepted, `f64::MAX / (2 · capacity)` (see
+    /// [`value_limit`]).
+    pub(crate) limit: f64,
     pub(crate) steps: u64,
     /// Scratch for batched updates (always left empty).
     upd_slots: Vec<usize>,
@@ -112,6 +116,7 @@ impl PerIndex {
             min: MinTree::new(capacity.div_ceil(GROUP))?,
             cfg,
             max_priority: 1.0,
+            limit: value_limit(capacity),
             steps: 0,
             upd_slots: Vec::new(),
             upd_sum: Vec::new(),
@@ -135,6 +140,12 @@ impl PerIndex {
             scratch.push(self.sum.group_min_positive(*g));
         }
         self.min.set_many_unchecked(slots, scratch);
+    }
+
+    /// The smallest positive priority (`None` if there is none).
+    pub(crate) fn min_priority(&self) -> Option<f64> {
+        let m = self.min.min();
+        (m < f64::INFINITY).then_some(m)
     }
 
     /// A new item enters at the running max priority.
@@ -168,11 +179,15 @@ impl PerIndex {
             return Err(ReplayError::ZeroTotalPriority { len: n });
         }
         let beta = self.cfg.beta_at(self.steps);
-        self.steps += 1;
+        self.steps = self.steps.saturating_add(1);
         let seg = total / m as f64;
         let p_min = self.min.min();
-        for (k, u) in batch.scratch[start..end].iter_mut().enumerate() {
-            *u = (k as f64 + rng.random::<f64>()) * seg;
+        if seg >= f64::MIN_POSITIVE {
+            for (k, u) in batch.scratch[start..end].iter_mut().enumerate() {
+                *u = (k as f64 + rng.random::<f64>()) * seg;
+            }
+        } else {
+            tiny_queries(&mut batch.scratch[start..end], total, rng);
         }
         // Each search returns a positive-priority leaf < capacity; leaves >= len are zero.
         // Each record is requested as soon as its slot is found.
@@ -195,16 +210,25 @@ impl PerIndex {
         }
         // The weights are f32, so the power is taken in f32 (a ratio in (0, 1] to a
         // power in [0, 1]: within a few f32 ulps of the f64 result, at less than half
-        // the cost of an f64 `pow`). This runs while the records arrive.
-        let beta = beta as f32;
+        // the cost of an f64 `pow`). This runs while the records arrive. A ratio below
+        // f32's normal range (which would flush to 0 or lose its digits as an f32) takes
+        // the f64 path, through logarithms, so that a ratio that underflows even in f64
+        // still gives its weight.
+        let beta32 = beta as f32;
         for row in start..end {
-            batch.weights[row] = ((p_norm / batch.scratch[row]) as f32).powf(beta);
+            let r = p_norm / batch.scratch[row];
+            batch.weights[row] = if r >= f64::from(f32::MIN_POSITIVE) {
+                (r as f32).powf(beta32)
+            } else {
+                tiny_weight(p_norm, batch.scratch[row], beta)
+            };
         }
         s.fill_rows(batch, start, end, nstep, part);
         Ok(())
     }
 
     /// Sets the priority of `slot` if its stamp still matches. Returns whether applied.
+    /// Errors if `p` is invalid or above the limit, or `slot` is not a stored slot.
     pub(crate) fn update(
         &mut self,
         s: &Storage,
@@ -212,10 +236,18 @@ impl PerIndex {
         stamp: u64,
         p: f64,
     ) -> Result<bool, ReplayError> {
-        check_priority(slot, p)?;
+        check_priority("slot", slot, p, self.limit)?;
+        if slot >= s.len() {
+            return Err(ReplayError::IndexOutOfRange {
+                index: slot,
+                len: s.len(),
+            });
+        }
         if s.stamp(slot) != Some(stamp) {
             return Ok(false);
         }
+        // -0.0 passes the check; store +0.0.
+        let p = p + 0.0;
         self.set(slot, p);
         if p > self.max_priority {
             self.max_priority = p;
@@ -223,33 +255,34 @@ impl PerIndex {
         Ok(true)
     }
 
+    /// The priority of the TD error `td` for slot `index`.
     pub(crate) fn td_priority(&self, index: usize, td: f32) -> Result<f64, ReplayError> {
         if !td.is_finite() {
-            return Err(ReplayError::InvalidPriority {
+            return Err(ReplayError::NonFiniteTdError {
+                at: "slot",
                 index,
-                value: f64::from(td),
+                value: td,
             });
         }
         let p = self.cfg.priority(f64::from(td));
-        check_priority(index, p)?;
+        check_too_large("slot", index, p, self.limit)?;
         Ok(p)
     }
 
-    /// Returns the update scratch vectors (emptied) after a failed batch update, and the
-    /// error for row `index`, whose TD error or priority `value` is not finite.
+    /// Returns the update scratch vectors (emptied) after a failed batch update, and
+    /// passes on its error.
     fn give_back(
         &mut self,
         slots: Vec<usize>,
         sums: Vec<f64>,
         mut mins: Vec<f64>,
-        index: usize,
-        value: f64,
+        e: ReplayError,
     ) -> ReplayError {
         mins.clear();
         self.upd_slots = slots;
         self.upd_sum = sums;
         self.upd_min = mins;
-        ReplayError::InvalidPriority { index, value }
+        e
     }
 
     pub(crate) fn write(&self, w: &mut Writer, len: usize) {
@@ -285,15 +318,18 @@ impl PerIndex {
             .map_err(|e| corrupt(format!("PER config: {e}")))?;
         let mut idx = Self::new(s.capacity(), cfg)?;
         idx.max_priority = r.f64()?;
-        if !(idx.max_priority.is_finite() && idx.max_priority > 0.0) {
-            return Err(corrupt(format!("max priority {}", idx.max_priority)));
+        if !(idx.max_priority > 0.0 && idx.max_priority <= idx.limit) {
+            return Err(corrupt(format!(
+                "max priority {} (must be in (0, {}])",
+                idx.max_priority, idx.limit
+            )));
         }
         idx.steps = r.u64()?;
         r.ensure(s.len(), 8)?;
         let mut pr = Vec::with_capacity(s.len());
         for i in 0..s.len() {
             let p = r.f64()?;
-            check_priority(i, p).map_err(|e| corrupt(e.to_string()))?;
+            check_priority("slot", i, p, idx.limit).map_err(|e| corrupt(e.to_string()))?;
             pr.push(p);
         }
         idx.sum.load(&pr);
@@ -342,6 +378,7 @@ pub struct Prioritized {
     storage: Storage,
     index: PerIndex,
     nstep: NStep,
+    id: BufferId,
 }
 
 impl Prioritized {
@@ -352,6 +389,7 @@ impl Prioritized {
             index: PerIndex::new(cfg.capacity, per)?,
             storage,
             nstep: NStep::default(),
+            id: BufferId::fresh(),
         })
     }
 
@@ -403,9 +441,20 @@ impl Prioritized {
         self.storage.end_episode();
     }
 
-    /// The current β.
+    /// The current β (the β of the next sample's IS weights). [`weight_beta`] gives the
+    /// same value as an `Option`, with the same signature in every buffer type.
+    ///
+    /// [`weight_beta`]: Self::weight_beta
     pub fn beta(&self) -> f64 {
         self.index.cfg.beta_at(self.index.steps)
+    }
+
+    /// The β of the next sample's IS weights: always `Some(`[`beta`](Self::beta)`())`
+    /// here. [`DualGoal::weight_beta`](crate::DualGoal::weight_beta) and
+    /// [`Uniform::weight_beta`](crate::Uniform::weight_beta) have the same signature, so
+    /// code over any buffer reads β one way.
+    pub fn weight_beta(&self) -> Option<f64> {
+        Some(self.beta())
     }
 
     /// Number of batches sampled so far (the β schedule's clock).
@@ -428,6 +477,20 @@ impl Prioritized {
         self.index.max_priority
     }
 
+    /// The smallest positive priority of a stored item (`None` if every priority is 0
+    /// or the buffer is empty). With [`WeightNorm::BufferMax`], the IS weights are
+    /// `(min_priority / p_i)^β`.
+    pub fn min_priority(&self) -> Option<f64> {
+        self.index.min_priority()
+    }
+
+    /// The largest priority accepted, `f64::MAX / (2 · capacity)`: a larger one (given to
+    /// [`set_priority`](Self::set_priority), or computed from a TD error) is an error
+    /// ([`ReplayError::PriorityTooLarge`]), so that the total stays finite.
+    pub fn priority_limit(&self) -> f64 {
+        self.index.limit
+    }
+
     /// The priority of `slot` (`None` for an empty slot).
     pub fn priority(&self, slot: usize) -> Option<f64> {
         (slot < self.storage.len()).then(|| self.index.sum.get(slot).unwrap_or(0.0))
@@ -440,25 +503,38 @@ impl Prioritized {
         batch: &mut Batch,
         rng: &mut R,
     ) -> Result<(), ReplayError> {
+        batch.source = SampledFrom(0);
         self.nstep.validate()?;
         self.storage.check_batch(batch)?;
         let m = batch.len();
         self.index
-            .sample_rows(&self.storage, &self.nstep, batch, 0, m, Part::Main, rng)
+            .sample_rows(&self.storage, &self.nstep, batch, 0, m, Part::Main, rng)?;
+        self.id.stamp(batch);
+        Ok(())
     }
 
     /// Sets each sampled row's priority to (|δ| + ε)^α. `td_errors` has one value per
     /// batch row. Rows whose slot was overwritten since sampling are skipped. Returns how
-    /// many rows were applied. A non-finite δ is an error and nothing is applied.
+    /// many rows were applied.
+    ///
+    /// Errors, applying nothing: a batch that this buffer's last successful
+    /// `sample_into` on it did not fill ([`ReplayError::UnsampledBatch`],
+    /// [`ReplayError::ForeignBatch`]), a length other than `batch.len()`, a non-finite δ
+    /// ([`ReplayError::NonFiniteTdError`]), or a priority above
+    /// [`priority_limit`](Self::priority_limit).
     pub fn update_priorities(
         &mut self,
         batch: &Batch,
         td_errors: &[f32],
     ) -> Result<usize, ReplayError> {
+        self.id.check(batch)?;
         update_from_batch(&mut self.index, &self.storage, batch, td_errors, Part::Main)
     }
 
-    /// Sets the priority of one sampled item from its TD error, if `stamp` still matches.
+    /// Sets the priority of one sampled item from its TD error, if `stamp` still matches;
+    /// returns whether it did (`false`: the slot was overwritten since). A non-finite δ,
+    /// a priority above [`priority_limit`](Self::priority_limit) or a slot `>= len()` is
+    /// an error.
     pub fn update_priority(
         &mut self,
         slot: usize,
@@ -469,8 +545,9 @@ impl Prioritized {
         self.index.update(&self.storage, slot, stamp, p)
     }
 
-    /// Sets a raw priority p (already exponentiated; finite, ≥ 0) if `stamp` still
-    /// matches. An item with p = 0 is never sampled.
+    /// Sets a raw priority p (already exponentiated; finite, ≥ 0, at most
+    /// [`priority_limit`](Self::priority_limit)) if `stamp` still matches, and returns
+    /// whether it did. An item with p = 0 is never sampled. A slot `>= len()` is an error.
     pub fn set_priority(
         &mut self,
         slot: usize,
@@ -500,6 +577,7 @@ impl Prioritized {
             storage,
             index,
             nstep,
+            id: BufferId::fresh(),
         })
     }
 }
@@ -532,14 +610,26 @@ pub(crate) fn update_from_batch(
             index.min.prefetch_leaf(slot / GROUP);
         }
         if !td.is_finite() {
-            return Err(index.give_back(slots, sums, mins, i, f64::from(td)));
+            let e = ReplayError::NonFiniteTdError {
+                at: "batch row",
+                index: i,
+                value: td,
+            };
+            return Err(index.give_back(slots, sums, mins, e));
         }
         mins.push(f64::from(td).abs() + index.cfg.eps);
     }
     pow_in_place(&mut mins, index.cfg.alpha);
-    if let Some(i) = mins.iter().position(|&p| !p.is_finite()) {
-        let p = mins[i];
-        return Err(index.give_back(slots, sums, mins, i, p));
+    // Also catches +∞ (and NaN, which a finite base cannot give).
+    let limit = index.limit;
+    if let Some(i) = mins.iter().position(|p| !(0.0..=limit).contains(p)) {
+        let e = ReplayError::PriorityTooLarge {
+            at: "batch row",
+            index: i,
+            value: mins[i],
+            limit: index.limit,
+        };
+        return Err(index.give_back(slots, sums, mins, e));
     }
     for (i, &p) in mins.iter().enumerate() {
         if batch.parts[i] != part && batch.parts[i] != Part::Main {
@@ -565,6 +655,55 @@ pub(crate) fn update_from_batch(
     index.upd_sum = sums;
     index.upd_min = mins;
     Ok(applied)
+}
+
+/// Errors if a priority computed from a TD error is above `limit` (or +∞).
+fn check_too_large(at: &'static str, index: usize, p: f64, limit: f64) -> Result<(), ReplayError> {
+    if p <= limit {
+        Ok(())
+    } else {
+        Err(ReplayError::PriorityTooLarge {
+            at,
+            index,
+            value: p,
+            limit,
+        })
+    }
+}
+
+/// 2^537: two factors of it scale by 2^1074, the inverse of the smallest subnormal.
+const TWO_537: f64 = f64::from_bits((1023 + 537) << 52);
+/// 2^-537.
+const TWO_M537: f64 = f64::from_bits((1023 - 537) << 52);
+
+/// The stratified queries of a sample whose segment `total / m` is below the normal
+/// range (subnormal priorities, or a tiny total and a large batch), where `(k + r) · seg`
+/// would round every query to a few representable values (or all to 0, which made all
+/// of `5e-324 · {1, 2, 3, 4}` draw slot 0). The queries are formed in units of the
+/// smallest subnormal, 2^-1074, where they are normal numbers, and rounded *down* to
+/// whole units: every priority and every prefix sum below 2^-1021 is a whole number of
+/// units, exactly, so `floor` of a uniform query lands in each leaf's range with
+/// probability exactly proportional to its width. Scaling back by 2^-1074 is exact.
+#[cold]
+#[inline(never)]
+fn tiny_queries<R: Rng + ?Sized>(us: &mut [f64], total: f64, rng: &mut R) {
+    let units = total * TWO_537 * TWO_537;
+    let seg = units / us.len() as f64;
+    for (k, u) in us.iter_mut().enumerate() {
+        let q = ((k as f64 + rng.random::<f64>()) * seg).floor();
+        *u = q * TWO_M537 * TWO_M537;
+    }
+}
+
+/// (p_norm / p)^β as an f32, for a ratio below f32's normal range: through logarithms in
+/// f64, which keep their range whatever the ratio (`p_norm` and `p` are positive).
+#[cold]
+#[inline(never)]
+fn tiny_weight(p_norm: f64, p: f64, beta: f64) -> f32 {
+    if beta == 0.0 {
+        return 1.0;
+    }
+    (beta * (p_norm.ln() - p.ln())).exp() as f32
 }
 
 #[cfg(test)]
@@ -806,9 +945,10 @@ mod tests {
             !b.update_priority(3, 9999, 1.0).unwrap(),
             "unknown stamp is ignored"
         );
-        assert!(
-            !b.update_priority(100, 0, 1.0).unwrap(),
-            "out-of-range slot is ignored"
+        assert_eq!(
+            b.update_priority(100, 0, 1.0),
+            Err(ReplayError::IndexOutOfRange { index: 100, len: 4 }),
+            "an out-of-range slot is an error (issue 21)"
         );
     }
 

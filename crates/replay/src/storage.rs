@@ -1,5 +1,7 @@
 //! Row-major ring storage and the caller-allocated [`Batch`].
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ReplayError, config_err};
@@ -73,7 +75,34 @@ pub struct Transition<'a> {
     pub truncated: bool,
 }
 
-impl Transition<'_> {
+impl<'a> Transition<'a> {
+    /// A transition from the values of one environment step, in gymnasium's order:
+    /// `(s, a, r, s', terminated, truncated)`.
+    ///
+    /// ```
+    /// use kestrel_replay::Transition;
+    /// let (s, a, s2) = ([0.0f32, 1.0], [0.5f32], [0.1f32, 0.9]);
+    /// let t = Transition::new(&s, &a, -1.0, &s2, false, false);
+    /// assert_eq!(t.next_obs, &s2);
+    /// ```
+    pub const fn new(
+        obs: &'a [f32],
+        action: &'a [f32],
+        reward: f32,
+        next_obs: &'a [f32],
+        terminated: bool,
+        truncated: bool,
+    ) -> Self {
+        Self {
+            obs,
+            action,
+            reward,
+            next_obs,
+            terminated,
+            truncated,
+        }
+    }
+
     /// Checks lengths and finiteness against a config.
     pub fn validate(&self, cfg: &ReplayConfig) -> Result<(), ReplayError> {
         check_slice("obs", self.obs, cfg.obs_dim)?;
@@ -151,6 +180,15 @@ fn prefetch_slice(col: &[f32]) {
     if let Some(last) = col.last() {
         prefetch_line(std::ptr::from_ref(last).cast());
     }
+}
+
+/// `vec![v; n]`, with an error instead of an abort when it cannot be allocated.
+fn filled<T: Clone>(n: usize, v: T) -> Result<Vec<T>, ReplayError> {
+    let mut out = Vec::new();
+    out.try_reserve_exact(n)
+        .map_err(|_| config_err("batch size", &n, "cannot allocate a batch this large"))?;
+    out.resize(n, v);
+    Ok(out)
 }
 
 fn reserve<T>(n: usize) -> Result<Vec<T>, ReplayError> {
@@ -531,6 +569,9 @@ impl Storage {
     /// has not been overwritten (never crosses an episode boundary or the write head).
     #[inline]
     pub fn successor(&self, slot: usize) -> Option<usize> {
+        if slot >= self.len {
+            return None;
+        }
         let n = if slot + 1 == self.cfg.capacity {
             0
         } else {
@@ -688,6 +729,66 @@ impl Storage {
     }
 }
 
+/// The identity of one buffer instance, stamped into every [`Batch`] it fills, so that a
+/// priority update can refuse a batch it did not sample (a fresh one, or one from another
+/// buffer whose slots and stamps agree by chance) with a single compare.
+///
+/// Ids come from a process-wide counter and are never 0 (the id of "never sampled"). A
+/// clone, and a buffer restored from a dump, get a fresh id: they are other instances,
+/// whose contents can diverge from the original's. Ids are not part of dumps, so a dump
+/// depends only on the buffer's contents (two runs from one seed give equal bytes).
+/// Equality ignores the id: two buffers are equal when their contents are.
+#[derive(Debug)]
+pub(crate) struct BufferId(u64);
+
+impl BufferId {
+    pub(crate) fn fresh() -> Self {
+        static NEXT: AtomicU64 = AtomicU64::new(1);
+        Self(NEXT.fetch_add(1, Ordering::Relaxed))
+    }
+
+    /// Marks `batch` as sampled from this buffer (after a successful fill).
+    #[inline]
+    pub(crate) fn stamp(&self, batch: &mut Batch) {
+        batch.source = SampledFrom(self.0);
+    }
+
+    /// Errors unless `batch` was last filled, successfully, by this buffer.
+    #[inline]
+    pub(crate) fn check(&self, batch: &Batch) -> Result<(), ReplayError> {
+        if batch.source.0 == self.0 {
+            Ok(())
+        } else if batch.source.0 == 0 {
+            Err(ReplayError::UnsampledBatch)
+        } else {
+            Err(ReplayError::ForeignBatch)
+        }
+    }
+}
+
+impl Clone for BufferId {
+    fn clone(&self) -> Self {
+        Self::fresh()
+    }
+}
+
+impl PartialEq for BufferId {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+/// The id of the buffer whose `sample_into` last filled a batch, 0 if none (or if that
+/// sample failed). Equality ignores it: two batches are equal when their rows are.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct SampledFrom(pub(crate) u64);
+
+impl PartialEq for SampledFrom {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
 /// Which buffer a batch row was drawn from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 pub enum Part {
@@ -726,29 +827,51 @@ pub struct Batch {
     pub(crate) parts: Vec<Part>,
     /// Per-row scratch for batched tree searches.
     pub(crate) scratch: Vec<f64>,
+    /// The buffer that filled these rows; see [`BufferId`].
+    pub(crate) source: SampledFrom,
 }
 
 impl Batch {
-    /// A batch of `size` rows for the given observation and action lengths.
+    /// A batch of `size` rows for the given observation and action lengths. It names no
+    /// sampled rows until a `sample_into` fills it: a priority update with it is an error
+    /// ([`ReplayError::UnsampledBatch`]).
+    ///
+    /// # Panics
+    /// If `size · obs_dim` or `size · act_dim` overflows, or the allocation fails; see
+    /// [`try_new`](Self::try_new) for an error instead.
     pub fn new(size: usize, obs_dim: usize, act_dim: usize) -> Self {
-        Self {
+        match Self::try_new(size, obs_dim, act_dim) {
+            Ok(b) => b,
+            Err(e) => panic!("Batch::new({size}, {obs_dim}, {act_dim}): {e}"),
+        }
+    }
+
+    /// [`new`](Self::new), with an error if the sizes overflow or cannot be allocated.
+    pub fn try_new(size: usize, obs_dim: usize, act_dim: usize) -> Result<Self, ReplayError> {
+        let elems = |d: usize, name: &'static str| {
+            size.checked_mul(d)
+                .ok_or_else(|| config_err(name, &d, "batch size * dim overflows"))
+        };
+        let (no, na) = (elems(obs_dim, "obs_dim")?, elems(act_dim, "act_dim")?);
+        Ok(Self {
             obs_dim,
             act_dim,
             size,
-            obs: vec![0.0; size * obs_dim],
-            actions: vec![0.0; size * act_dim],
-            rewards: vec![0.0; size],
-            next_obs: vec![0.0; size * obs_dim],
-            terminated: vec![0.0; size],
-            discounts: vec![0.0; size],
-            weights: vec![1.0; size],
-            n_steps: vec![0; size],
-            indices: vec![0; size],
-            lasts: vec![0; size],
-            stamps: vec![0; size],
-            parts: vec![Part::Main; size],
-            scratch: vec![0.0; size],
-        }
+            obs: filled(no, 0.0)?,
+            actions: filled(na, 0.0)?,
+            rewards: filled(size, 0.0)?,
+            next_obs: filled(no, 0.0)?,
+            terminated: filled(size, 0.0)?,
+            discounts: filled(size, 0.0)?,
+            weights: filled(size, 1.0)?,
+            n_steps: filled(size, 0)?,
+            indices: filled(size, 0)?,
+            lasts: filled(size, 0)?,
+            stamps: filled(size, 0)?,
+            parts: filled(size, Part::Main)?,
+            scratch: filled(size, 0.0)?,
+            source: SampledFrom(0),
+        })
     }
 
     /// A batch of `size` rows shaped for buffers built from `cfg`.
@@ -786,7 +909,8 @@ impl Batch {
         &self.actions
     }
 
-    /// Rewards: r_t, or the discounted n-step sum Σ_{k<n} γ^k r_{t+k}.
+    /// Rewards: r_t, or the discounted n-step sum Σ_{k<n} γ^k r_{t+k} (saturating at
+    /// ±`f32::MAX`, so always finite).
     pub fn rewards(&self) -> &[f32] {
         &self.rewards
     }

@@ -5,7 +5,7 @@ use rand::Rng;
 use crate::codec::{self, KIND_UNIFORM, Reader, Writer};
 use crate::error::ReplayError;
 use crate::nstep::NStep;
-use crate::storage::{Batch, Part, ReplayConfig, Storage, Transition};
+use crate::storage::{Batch, BufferId, Part, ReplayConfig, SampledFrom, Storage, Transition};
 
 /// Fills `batch` rows `start..end` with uniform draws from `s`. Without replacement the
 /// rows are distinct (Floyd's algorithm; a linear membership scan, no allocation).
@@ -79,6 +79,7 @@ pub struct Uniform {
     storage: Storage,
     nstep: NStep,
     replacement: bool,
+    id: BufferId,
 }
 
 impl Uniform {
@@ -88,6 +89,7 @@ impl Uniform {
             storage: Storage::new(cfg)?,
             nstep: NStep::default(),
             replacement: true,
+            id: BufferId::fresh(),
         })
     }
 
@@ -145,6 +147,7 @@ impl Uniform {
         batch: &mut Batch,
         rng: &mut R,
     ) -> Result<(), ReplayError> {
+        batch.source = SampledFrom(0);
         self.nstep.validate()?;
         self.storage.check_batch(batch)?;
         let m = batch.len();
@@ -157,7 +160,16 @@ impl Uniform {
             self.replacement,
             Part::Main,
             rng,
-        )
+        )?;
+        self.id.stamp(batch);
+        Ok(())
+    }
+
+    /// Always `None`: uniform rows carry weight 1. The same signature as
+    /// [`Prioritized::weight_beta`](crate::Prioritized::weight_beta), so code over any
+    /// buffer reads β one way.
+    pub fn weight_beta(&self) -> Option<f64> {
+        None
     }
 
     /// A compact binary dump (with checksum) for exact resume.
@@ -180,6 +192,7 @@ impl Uniform {
             storage,
             nstep,
             replacement,
+            id: BufferId::fresh(),
         })
     }
 }

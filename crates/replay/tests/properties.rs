@@ -233,8 +233,13 @@ proptest! {
                     }
                 }
                 PerOp::UpdateRaw(slot, stamp, td) => {
-                    let applied = buf.update_priority(slot, stamp, td).unwrap();
-                    let live = slot < model_p.len() && model_stamp[slot] == stamp;
+                    let r = buf.update_priority(slot, stamp, td);
+                    if slot >= model_p.len() {
+                        prop_assert_eq!(r, Err(ReplayError::IndexOutOfRange { index: slot, len: model_p.len() }));
+                        continue;
+                    }
+                    let applied = r.unwrap();
+                    let live = model_stamp[slot] == stamp;
                     prop_assert_eq!(applied, live);
                     if live {
                         let p = (f64::from(td.abs()) + 0.01).powf(0.6);

@@ -284,9 +284,16 @@ impl SumTree {
         self.t.get(i)
     }
 
-    /// Sets leaf `i` to `v`. `v` must be finite and `>= 0`.
+    /// The largest leaf value accepted, `f64::MAX / (2 · len())`, so that the total (and
+    /// every inner sum) stays finite: at 10^6 leaves, about 9e301.
+    pub fn value_limit(&self) -> f64 {
+        value_limit(self.t.size)
+    }
+
+    /// Sets leaf `i` to `v`. `v` must be finite, `>= 0` and at most
+    /// [`value_limit`](Self::value_limit).
     pub fn set(&mut self, i: usize, v: f64) -> Result<(), ReplayError> {
-        check_priority(i, v)?;
+        check_priority("leaf", i, v, self.value_limit())?;
         if i >= self.t.size {
             return Err(ReplayError::IndexOutOfRange {
                 index: i,
@@ -307,8 +314,9 @@ impl SumTree {
     /// done together. Nothing is changed if any value or index is invalid.
     pub fn set_many(&mut self, indices: &[usize], values: &[f64]) -> Result<(), ReplayError> {
         check_many(self.t.size, indices, values)?;
+        let limit = self.value_limit();
         for (&i, &v) in indices.iter().zip(values) {
-            check_priority(i, v)?;
+            check_priority("leaf", i, v, limit)?;
         }
         self.t.set_many(indices, values);
         Ok(())
@@ -345,11 +353,10 @@ impl SumTree {
         if self.t.top <= 0.0 {
             return Err(ReplayError::ZeroTotalPriority { len: self.t.size });
         }
+        let top = self.t.top;
         for (u, o) in us.iter_mut().zip(out.iter_mut()) {
             *o = 0;
-            if u.is_nan() || *u < 0.0 {
-                *u = 0.0;
-            }
+            *u = clamp_query(*u, top);
         }
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
@@ -412,15 +419,25 @@ impl SumTree {
     }
 
     /// The leaf `i` whose cumulative range `[sum_{j<i} v_j, sum_{j<=i} v_j)` contains
-    /// `u`, among leaves with a positive value. A `u` below 0 (or NaN) is read as 0 and a
-    /// `u` at or above the total selects the last positive leaf. `None` when the total is
-    /// zero.
+    /// `u`, among leaves with a positive value; `None` when the total is zero.
+    ///
+    /// Exactly:
+    /// * the leaf returned has a positive value and an index `< len()`, for every `u`;
+    /// * a `u` below 0 (or NaN) is read as 0, and selects the first positive leaf;
+    /// * a `u` at or above [`total`](Self::total) (or +∞) selects the last positive leaf;
+    /// * for `0 < u < total`, the sums above are formed by the descent: at each node, the
+    ///   running sums of its 8 children, in order, each rounded once. They can differ
+    ///   from the node's own value (a pairwise sum) by a few ulps of it. A leaf whose range
+    ///   is that narrow can therefore be unreachable (in `[1e8, 1e-8 × 7]`, the last
+    ///   three leaves are), and a `u` in the gap between a node's running sum and its value
+    ///   selects the last positive leaf below that node. A zero leaf has an empty range at
+    ///   every level, whatever the rounding.
     #[inline]
     pub fn find(&self, u: f64) -> Option<usize> {
         if self.t.top <= 0.0 {
             return None;
         }
-        let u = if u > 0.0 { u } else { 0.0 };
+        let u = clamp_query(u, self.t.top);
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F, checked just above.
@@ -446,6 +463,20 @@ impl SumTree {
         }
         debug_assert!(g < self.t.size);
         g
+    }
+}
+
+/// A query as the descent reads it: NaN and negative values become 0, and values at or
+/// above the total become `f64::MAX`, which every node passes to its last positive child
+/// (the sums are finite: see [`value_limit`]).
+#[inline]
+fn clamp_query(u: f64, total: f64) -> f64 {
+    if u >= total {
+        f64::MAX
+    } else if u > 0.0 {
+        u
+    } else {
+        0.0
     }
 }
 
@@ -626,9 +657,31 @@ fn check_many(size: usize, indices: &[usize], values: &[f64]) -> Result<(), Repl
     Ok(())
 }
 
-pub(crate) fn check_priority(index: usize, v: f64) -> Result<(), ReplayError> {
-    if v.is_finite() && v >= 0.0 {
+/// The largest value a sum tree of `size` leaves (or a buffer of that capacity) accepts:
+/// `f64::MAX / (2 · size)`. The exact sum of `size` such values is at most `f64::MAX / 2`,
+/// and a rounded sum of nonnegative values exceeds the exact one by far less than a factor
+/// of 2, so no node of the tree, and no query formed from the total, can overflow.
+pub(crate) fn value_limit(size: usize) -> f64 {
+    f64::MAX / (2.0 * size as f64)
+}
+
+/// Checks a priority for `at` `index`: finite, `>= 0` and `<= limit`.
+#[inline]
+pub(crate) fn check_priority(
+    at: &'static str,
+    index: usize,
+    v: f64,
+    limit: f64,
+) -> Result<(), ReplayError> {
+    if (0.0..=limit).contains(&v) {
         Ok(())
+    } else if v > limit && v.is_finite() {
+        Err(ReplayError::PriorityTooLarge {
+            at,
+            index,
+            value: v,
+            limit,
+        })
     } else {
         Err(ReplayError::InvalidPriority { index, value: v })
     }
