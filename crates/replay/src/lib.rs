@@ -34,10 +34,7 @@
 //! for t in 0..100 {
 //!     let s = [t as f32; 4];
 //!     let s2 = [t as f32 + 1.0; 4];
-//!     buf.push(&Transition {
-//!         obs: &s, action: &[(t % 6) as f32], reward: -1.0, next_obs: &s2,
-//!         terminated: t % 25 == 24, truncated: false,
-//!     })?;
+//!     buf.push(&Transition::new(&s, &[(t % 6) as f32], -1.0, &s2, t % 25 == 24, false))?;
 //! }
 //! let mut batch = Batch::for_config(&cfg, 32);
 //! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
@@ -68,7 +65,8 @@
 //! * w_i = (N·P(i))^−β / max_j w_j, with β annealed linearly from β0 to 1;
 //! * a new transition gets the running max priority (1 at the start).
 //!
-//! I-TD3 (docs/papers.md §1): n_failure = round(β·m), n_success = m − n_failure.
+//! I-TD3 (docs/papers.md §1): n_failure = round(β·m), n_success = m − n_failure (the
+//! `f64` product, halves rounded up: [`DualGoalConfig::failure_rows`]).
 //!
 //! n-step / longest n-step (ETGL, docs/papers.md §2, eq. 24), with
 //! n = min(n_max, steps to the end of the stored episode):
@@ -99,9 +97,10 @@
 //!
 //! 1. **Index ≥ size or an empty slot from float round-off.** The tree search only
 //!    descends into children with positive mass, and a query past the end (round-off, or
-//!    u = total) takes the last positive child; leaves past the buffer's length have zero
-//!    mass, so they are unreachable (`round_off_never_leaves_the_positive_leaves`,
-//!    `never_returns_empty_slots`).
+//!    u ≥ total, which always selects the last positive leaf) takes the last positive
+//!    child; leaves past the buffer's length have zero mass, so they are unreachable
+//!    (`round_off_never_leaves_the_positive_leaves`, `never_returns_empty_slots`,
+//!    `issue21_6_query_at_total_selects_last_positive_leaf`).
 //! 2. **A zero-priority item sampled.** Only a child with positive mass can be chosen,
 //!    at every level: a group's prefix sums are formed in order, so a zero child's sum
 //!    equals its predecessor's exactly and its range is empty, whatever the rounding
@@ -112,7 +111,9 @@
 //!    (`last_leaf_is_sampled`).
 //! 4. **Capacity 1** works for trees and every buffer (`capacity_one`).
 //! 5. **NaN, infinite or negative priorities** are errors, checked for the whole batch
-//!    before any is applied (`bad_priorities_are_errors`, `bad_values_are_errors`).
+//!    before any is applied, in every buffer (a uniform DualGoal success side too)
+//!    (`bad_priorities_are_errors`, `bad_values_are_errors`,
+//!    `issue21_1_dual_goal_uniform_rejects_non_finite_td_errors`).
 //! 6. **Stale priority updates.** Every sampled row carries the generation stamp of its
 //!    slot; an update whose slot has been overwritten since is ignored
 //!    (`stale_updates_are_ignored`).
@@ -126,6 +127,19 @@
 //!    rejected at push (`push_rejects_bad_input`).
 //! 10. **Corrupt checkpoints.** Dumps carry a checksum, and every length and invariant is
 //!     checked on load (`roundtrip_and_corruption`).
+//! 11. **An update from a batch this buffer did not sample.** Every buffer instance has
+//!     an id, stamped into the batches it fills; a fresh batch, one whose last sample
+//!     failed, or one from another buffer (or a clone, or a restored dump) is an error,
+//!     and so is a slot out of range (`issue21_2_batches_carry_their_source`,
+//!     `class2_batch_provenance_in_every_buffer`).
+//! 12. **A total that overflows.** Priorities above `f64::MAX / (2 · capacity)` are
+//!     errors, so no sum in the tree can reach +∞ (`issue21_3_total_never_overflows`).
+//! 13. **Tiny priorities collapsing.** A total below the normal range is sampled in
+//!     units of the smallest subnormal, exactly in proportion, and IS weights whose ratio
+//!     is below f32's range are taken in f64 (`issue21_4_…`, `issue21_5_…`).
+//!
+//! The models behind these claims are in `tests/models.rs`: one property test per buffer
+//! type, over random op sequences with extreme and non-finite values.
 #![warn(missing_docs)]
 
 mod codec;
