@@ -15,6 +15,7 @@ use crate::uniform::sample_uniform_rows;
 
 /// How long transitions wait before they are assigned to a side.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub enum Window {
     /// I-TD3's M_temp: a FIFO of the α most recent steps. When a step arrives and the
     /// FIFO is full, its oldest step moves to the success side. At episode end the
@@ -36,6 +37,7 @@ pub enum SuccessSampling {
 
 /// Configuration of a [`DualGoal`] buffer.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DualGoalConfig {
     /// Capacity of the success side (M_success, D+), at least 1.
     pub success_capacity: usize,

@@ -27,6 +27,7 @@ use crate::storage::Storage;
 
 /// The n-step rule: longest horizon `n_max` and discount `gamma`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct NStep {
     /// Longest horizon, at least 1.
     pub n_max: usize,

@@ -25,6 +25,7 @@ pub enum WeightNorm {
 /// Prioritized replay settings. Defaults: α = 0.6 and β0 = 0.4 (docs/papers.md §4, paper),
 /// ε = 1e-6 (ours), β annealed linearly to 1 over 100 000 sampled batches (ours).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PerConfig {
     /// Priority exponent α in p = (|δ| + ε)^α; 0 gives uniform sampling. Finite, ≥ 0.
     pub alpha: f64,

@@ -13,7 +13,7 @@
 //! conjugate gradient (Appendix C) and `β = sqrt(2δ / sᵀFs)`, then shrunk by a line search
 //! until the surrogate improves and the KL constraint holds.
 
-use kestrel_core::KRng;
+use kestrel_core::{KRng, config};
 use kestrel_nn::{Adam, AdamConfig, Parameters, Tensor};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -111,32 +111,13 @@ impl TrpoConfig {
 
     /// Checks every field, naming the first one out of range.
     pub fn validate(&self) -> Result<()> {
-        ensure(self.n_envs > 0, "n_envs", self.n_envs, "positive")?;
-        ensure(self.n_steps > 0, "n_steps", self.n_steps, "positive")?;
-        ensure(
-            self.batch_size > 0,
-            "batch_size",
-            self.batch_size,
-            "positive",
-        )?;
-        ensure(
-            self.learning_rate.is_finite() && self.learning_rate >= 0.0,
-            "learning_rate",
-            self.learning_rate,
-            "finite and >= 0",
-        )?;
-        ensure(
-            (0.0..=1.0).contains(&self.gamma),
-            "gamma",
-            self.gamma,
-            "in [0, 1]",
-        )?;
-        ensure(
-            (0.0..=1.0).contains(&self.gae_lambda),
-            "gae_lambda",
-            self.gae_lambda,
-            "in [0, 1]",
-        )?;
+        config::at_least("n_envs", self.n_envs, 1)?;
+        config::at_least("n_steps", self.n_steps, 1)?;
+        config::at_least("batch_size", self.batch_size, 1)?;
+        // kestrel-core's rules, as every learner of every family applies them.
+        config::positive("learning_rate", self.learning_rate)?;
+        config::unit("gamma", self.gamma)?;
+        config::unit("gae_lambda", self.gae_lambda)?;
         ensure(
             self.target_kl > 0.0 && self.target_kl.is_finite(),
             "target_kl",

@@ -447,18 +447,16 @@ fn trpo_runs_and_resumes_on_image_vector_observations() {
         bits(a_full.model.flat_params()),
         bits(a_res.model.flat_params())
     );
-    assert_eq!(
-        r_full
-            .episodes_log
+    // Restored without a run directory, the episode log starts at the checkpoint.
+    let rets = |r: &kestrel_core::TrainReport| {
+        r.episodes_log
             .iter()
-            .map(|e| e.ret.to_bits())
-            .collect::<Vec<_>>(),
-        r_res
-            .episodes_log
-            .iter()
-            .map(|e| e.ret.to_bits())
+            .map(|e| (e.step, e.ret.to_bits()))
             .collect::<Vec<_>>()
-    );
+    };
+    let (full, res) = (rets(&r_full), rets(&r_res));
+    assert!(!res.is_empty());
+    assert_eq!(full[full.len() - res.len()..], res[..]);
     // Both networks moved from their initial weights (seeded as the trainer seeds them).
     let seeds = kestrel_core::SeedStream::new(3);
     let fresh = ActorCritic::with_layout(
