@@ -6,7 +6,7 @@
 //! trained policy into the paper's metrics (a planning benchmark, a rolling success rate,
 //! an RMSE) is the paper's [`Paper::evaluate`] function. Everything else (running the
 //! cells in parallel, restarting, sharding, reports, figures) is shared, in
-//! [`run`](crate::reproduce::run), [`crate::report`] and [`crate::sweep`].
+//! [`run`], [`crate::report`] and [`crate::sweep`].
 //!
 //! Adding a paper means adding one module here and one line to [`papers`]. Presets stay
 //! in the learner crates; a cell names one.

@@ -13,7 +13,7 @@
 //! (as in Fujimoto et al.'s "OurDDPG" re-implementation), not at the second hidden layer;
 //! no batch normalization.
 //!
-//! `Ddpg` with an [`ExplorationHook`] (crate-private) is what ETGL-DDPG builds on (same
+//! `Ddpg` with an `ExplorationHook` (crate-private) is what ETGL-DDPG builds on (same
 //! learner, other buffers and exploration).
 
 use kestrel_core::offpolicy::BuildOffPolicy;
@@ -79,52 +79,6 @@ impl Default for DdpgConfig {
 }
 
 impl DdpgConfig {
-    /// Our Pendulum-sized preset (ours): 64-64 nets, batch 128, γ 0.98, both lr 1e-3,
-    /// τ 0.005, no weight decay, Gaussian σ 0.1 exploration.
-    pub fn fast() -> Self {
-        Self {
-            off: OffPolicyConfig::fast(),
-            actor_lr: 1e-3,
-            critic_lr: 1e-3,
-            critic_weight_decay: 0.0,
-            tau: 0.005,
-            final_layer_init: Some(3e-3),
-            exploration: NoiseConfig::Gaussian { sigma: 0.1 },
-        }
-    }
-
-    /// docs/papers.md §2: actor lr 1e-4, critic lr 1e-3, batch 64, 400-300, OU σ 0.2 (θ 0.15,
-    /// dt 1e-2, no decay), τ 0.005 and no weight decay (ours; the seed gives neither).
-    pub fn etgl_paper() -> Self {
-        Self {
-            critic_weight_decay: 0.0,
-            tau: 0.005,
-            ..Self::default()
-        }
-    }
-
-    /// docs/papers.md §1 (the I-TD3 paper's DDPG row): γ 0.99, actor and critic lr 1e-3,
-    /// τ 0.005, batch 64.
-    pub fn itd3_paper() -> Self {
-        Self {
-            actor_lr: 1e-3,
-            critic_weight_decay: 0.0,
-            tau: 0.005,
-            ..Self::default()
-        }
-    }
-
-    /// docs/papers.md §5 (tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32.
-    pub fn tracking_paper() -> Self {
-        let mut c = Self {
-            actor_lr: 1e-3,
-            ..Self::default()
-        };
-        c.off.buffer_size = 50_000;
-        c.off.batch_size = 32;
-        c
-    }
-
     /// Checks every field.
     pub fn validate(&self) -> Result<(), AcError> {
         self.off.validate()?;
@@ -380,7 +334,7 @@ fn setup(config: &DdpgConfig, dims: &EnvDims, seeds: SeedStream) -> Result<Setup
 }
 
 /// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
-/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+/// and [`crate::resume`] build this algorithm from its config with `setup` (below).
 impl<E: ContinuousEnv> BuildOffPolicy<E> for DdpgConfig {
     type Algorithm = ActorCritic<Self>;
 

@@ -50,9 +50,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::common::{AcError, config_err};
 use crate::ddpg::{Ddpg, DdpgConfig, ExplorationHook};
-use crate::offpolicy::{
-    ActorCritic, ContinuousEnv, EnvDims, OffPolicyConfig, ReplaySpec, Setup, to_json,
-};
+use crate::offpolicy::{ActorCritic, ContinuousEnv, EnvDims, ReplaySpec, Setup, to_json};
 
 /// Where the exploration's goal direction comes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -237,42 +235,6 @@ impl Default for EtglConfig {
 }
 
 impl EtglConfig {
-    /// Ablation: a fixed n (Table 3 rows "fixed n = 5", "fixed n = 3").
-    pub fn fixed_n(n: usize) -> Self {
-        Self {
-            n_step: NStepMode::Fixed { n },
-            ..Self::default()
-        }
-    }
-
-    /// Ablation: one-step targets (Table 3 row "n = 1").
-    pub fn one_step() -> Self {
-        Self {
-            n_step: NStepMode::One,
-            ..Self::default()
-        }
-    }
-
-    /// Ablation: one uniform buffer (Table 3 row "w/o dual buffer").
-    pub fn without_dual_buffer() -> Self {
-        Self {
-            dual_buffer: false,
-            ..Self::default()
-        }
-    }
-
-    /// Our small preset (ours): DDPG's `fast` loop (64-64, batch 128, lr 1e-3) with OU
-    /// exploration and the ETGL mechanisms at their paper values.
-    pub fn fast() -> Self {
-        let mut ddpg = DdpgConfig::fast();
-        ddpg.exploration = crate::common::NoiseConfig::ou();
-        ddpg.off = OffPolicyConfig::fast();
-        Self {
-            ddpg,
-            ..Self::default()
-        }
-    }
-
     /// Checks every field.
     pub fn validate(&self) -> Result<(), AcError> {
         self.ddpg.validate()?;
@@ -613,7 +575,7 @@ fn setup(config: &EtglConfig, dims: &EnvDims, seeds: SeedStream) -> Result<Setup
 }
 
 /// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
-/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+/// and [`crate::resume`] build this algorithm from its config with `setup` (below).
 impl<E: ContinuousEnv> BuildOffPolicy<E> for EtglConfig {
     type Algorithm = ActorCritic<Self>;
 
@@ -780,7 +742,7 @@ mod tests {
     #[test]
     fn fixed_n_ablation_changes_training_on_time_limited_episodes() {
         let small = |mut c: EtglConfig| {
-            c.ddpg.off = OffPolicyConfig::fast();
+            c.ddpg.off = crate::OffPolicyConfig::fast();
             c.ddpg.off.learning_starts = 100;
             c.ddpg.off.actor_hidden = vec![8];
             c.ddpg.off.critic_hidden = vec![8];

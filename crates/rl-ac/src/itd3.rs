@@ -90,7 +90,7 @@ fn setup(config: &Itd3Config, dims: &EnvDims, seeds: SeedStream) -> Result<Setup
 }
 
 /// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
-/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+/// and [`crate::resume`] build this algorithm from its config with `setup` (below).
 impl<E: ContinuousEnv> BuildOffPolicy<E> for Itd3Config {
     type Algorithm = ActorCritic<Self>;
 

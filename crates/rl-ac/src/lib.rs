@@ -38,6 +38,7 @@ pub mod ddpg;
 pub mod etgl;
 pub mod itd3;
 pub mod offpolicy;
+pub mod presets;
 pub mod sac;
 pub mod sd3;
 pub mod td3;

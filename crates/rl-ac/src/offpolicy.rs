@@ -8,7 +8,7 @@
 //! outcome (`Info::success()` of the last step), which the dual-goal buffers of I-TD3 and
 //! ETGL use. Bootstrapping uses `terminated` only: a truncated transition keeps γ·Q′(s′).
 //! Every `eval_every` steps the greedy policy is evaluated on the eval env with the
-//! harness's [`evaluate`], and callbacks may stop the run.
+//! harness's [`evaluate`](kestrel_core::evaluate), and callbacks may stop the run.
 //!
 //! Random streams (split from `TrainOptions::seed`): `"init"` (networks), `"env"` (episode
 //! `k` of the training env is reset with seed `seed("env") + k`), `"warmup"` (random
@@ -23,9 +23,9 @@
 //! exploration noise state, the update counters (TD3's delayed-update phase, SD3's next
 //! pair, SAC's target interval), the replay buffer, the four generators, the loop counters,
 //! the logs and the current episode. The env is brought back by resetting the current
-//! episode's seed and replaying its actions ([`EpisodeCursor`]), and the replayed
+//! episode's seed and replaying its actions ([`EpisodeCursor`](kestrel_core::resume::EpisodeCursor)), and the replayed
 //! observation is checked bit for bit. A resumed run equals the uninterrupted one bit for
-//! bit: same [`TrainReport`] (up to wall times) and same final weights.
+//! bit: same [`TrainReport`](kestrel_core::TrainReport) (up to wall times) and same final weights.
 //!
 //! ```
 //! use kestrel_ac::{td3::Td3Config, trainer, restore};

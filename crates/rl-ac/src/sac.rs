@@ -87,39 +87,6 @@ impl Default for SacConfig {
 }
 
 impl SacConfig {
-    /// Our Pendulum-sized preset (ours): 64-64 nets, batch 128, γ 0.98, lr 1e-3.
-    pub fn fast() -> Self {
-        Self {
-            off: OffPolicyConfig::fast(),
-            actor_lr: 1e-3,
-            critic_lr: 1e-3,
-            alpha_lr: 1e-3,
-            ..Self::default()
-        }
-    }
-
-    /// docs/papers.md §2: 400-300 nets, actor lr 1e-4, critic lr 1e-3, batch 64.
-    pub fn etgl_paper() -> Self {
-        let mut c = Self::default();
-        c.off.actor_hidden = vec![400, 300];
-        c.off.critic_hidden = vec![400, 300];
-        c.off.batch_size = 64;
-        c.actor_lr = 1e-4;
-        c.critic_lr = 1e-3;
-        c
-    }
-
-    /// docs/papers.md §5 (tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32.
-    pub fn tracking_paper() -> Self {
-        let mut c = Self::default();
-        c.off.buffer_size = 50_000;
-        c.off.batch_size = 32;
-        c.actor_lr = 1e-3;
-        c.critic_lr = 1e-3;
-        c.alpha_lr = 1e-3;
-        c
-    }
-
     /// Checks every field.
     pub fn validate(&self) -> Result<(), AcError> {
         self.off.validate()?;
@@ -411,7 +378,7 @@ fn setup(config: &SacConfig, dims: &EnvDims, seeds: SeedStream) -> Result<Setup,
 }
 
 /// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
-/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+/// and [`crate::resume`] build this algorithm from its config with `setup` (below).
 impl<E: ContinuousEnv> BuildOffPolicy<E> for SacConfig {
     type Algorithm = ActorCritic<Self>;
 

@@ -97,28 +97,6 @@ impl Default for Sd3Config {
 }
 
 impl Sd3Config {
-    /// Our Pendulum-sized preset (ours): 64-64 nets, batch 128, γ 0.98, K = 10; each
-    /// pair trained every second step, so that the gradient-step count equals TD3's.
-    pub fn fast() -> Self {
-        let mut off = OffPolicyConfig::fast();
-        off.train_freq = 2;
-        Self {
-            off,
-            num_noise_samples: 10,
-            ..Self::default()
-        }
-    }
-
-    /// docs/papers.md §2: 400-300, actor lr 1e-4, critic lr 1e-3, batch 64, OU σ 0.2
-    /// (θ 0.15, dt 1e-2), K = 50.
-    pub fn etgl_paper() -> Self {
-        let mut c = Self::default();
-        c.off.batch_size = 64;
-        c.actor_lr = 1e-4;
-        c.exploration = NoiseConfig::ou();
-        c
-    }
-
     /// Checks every field.
     pub fn validate(&self) -> Result<(), AcError> {
         self.off.validate()?;
@@ -448,7 +426,7 @@ fn setup(config: &Sd3Config, dims: &EnvDims, seeds: SeedStream) -> Result<Setup,
 }
 
 /// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
-/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+/// and [`crate::resume`] build this algorithm from its config with `setup` (below).
 impl<E: ContinuousEnv> BuildOffPolicy<E> for Sd3Config {
     type Algorithm = ActorCritic<Self>;
 

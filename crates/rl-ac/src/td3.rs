@@ -1,7 +1,8 @@
 //! TD3: Twin Delayed Deep Deterministic policy gradient (Fujimoto, van Hoof and Meger 2018,
 //! "Addressing Function Approximation Error in Actor-Critic Methods").
 //!
-//! Reads top to bottom: config → networks → the update step (ALGO LOGIC) → acting.
+//! Reads top to bottom: config → networks → the update step (ALGO LOGIC) → acting; the
+//! presets are in [`crate::presets`], the config checks at the end.
 //!
 //! - Clipped double Q-learning (eq. 10): `y = r + γ (1 − d) min_{i=1,2} Q′_i(s′, ã)`.
 //! - Target policy smoothing (eq. 14–15): `ã = clip(μ′(s′) + clip(ε, −c, c), −1, 1)`,
@@ -65,56 +66,6 @@ impl Default for Td3Config {
     }
 }
 
-impl Td3Config {
-    /// Our Pendulum-sized preset (ours): 64-64 nets, batch 128, γ 0.98, lr 1e-3,
-    /// 1000 random steps; the TD3 mechanics unchanged.
-    pub fn fast() -> Self {
-        Self {
-            off: OffPolicyConfig::fast(),
-            ..Self::default()
-        }
-    }
-
-    /// docs/papers.md §1 (I-TD3 paper's TD3 row): γ 0.99, actor and critic lr 1e-3, τ 0.005,
-    /// batch 64, 400-300 nets.
-    pub fn itd3_paper() -> Self {
-        let mut c = Self::default();
-        c.off.batch_size = 64;
-        c
-    }
-
-    /// docs/papers.md §2 (the extra TD3 row): actor lr 1e-4, critic lr 1e-3, batch 64, 400-300.
-    pub fn etgl_paper() -> Self {
-        let mut c = Self::default();
-        c.off.batch_size = 64;
-        c.actor_lr = 1e-4;
-        c
-    }
-
-    /// Checks every field.
-    pub fn validate(&self) -> Result<(), AcError> {
-        self.off.validate()?;
-        check_lr("actor_lr", self.actor_lr)?;
-        check_lr("critic_lr", self.critic_lr)?;
-        check_tau(self.tau)?;
-        if self.policy_delay == 0 {
-            return Err(config_err(
-                "policy_delay",
-                self.policy_delay,
-                "must be >= 1",
-            ));
-        }
-        if !(self.target_noise >= 0.0 && self.target_noise_clip >= 0.0) {
-            return Err(config_err(
-                "target_noise",
-                (self.target_noise, self.target_noise_clip),
-                "sigma and clip must be >= 0",
-            ));
-        }
-        self.exploration.validate()
-    }
-}
-
 // ---------------------------------------------------------------------------------------
 // Networks
 // ---------------------------------------------------------------------------------------
@@ -145,19 +96,8 @@ impl Td3 {
         cfg.validate()?;
         let init = seeds.child("init");
         let actor = actor_mlp(obs_dim, act_dim, &cfg.off.actor_hidden, init.seed("actor"))?;
-        let c1 = Critic::new(
-            obs_dim,
-            act_dim,
-            &cfg.off.critic_hidden,
-            init.seed("critic1"),
-        )?;
-        let c2 = Critic::new(
-            obs_dim,
-            act_dim,
-            &cfg.off.critic_hidden,
-            init.seed("critic2"),
-        )?;
-        let critics = [c1, c2];
+        let critic = |name| Critic::new(obs_dim, act_dim, &cfg.off.critic_hidden, init.seed(name));
+        let critics = [critic("critic1")?, critic("critic2")?];
         Ok(Self {
             actor_opt: Adam::new(AdamConfig::with_lr(cfg.actor_lr), &actor)?,
             critic_opt: Adam::new(AdamConfig::with_lr(cfg.critic_lr), &critics[..])?,
@@ -378,12 +318,35 @@ fn setup(config: &Td3Config, dims: &EnvDims, seeds: SeedStream) -> Result<Setup,
 }
 
 /// The link to the shared loop: [`crate::train`], [`crate::trainer`], [`crate::restore`]
-/// and [`crate::resume`] build this algorithm from its config with [`setup`].
+/// and [`crate::resume`] build this algorithm from its config with `setup` (below).
 impl<E: ContinuousEnv> BuildOffPolicy<E> for Td3Config {
     type Algorithm = ActorCritic<Self>;
 
     fn build(&self, env: &E, seeds: SeedStream) -> Result<ActorCritic<Self>, AcError> {
         ActorCritic::build(self, setup, env, seeds)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Config checks
+// ---------------------------------------------------------------------------------------
+
+impl Td3Config {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), AcError> {
+        self.off.validate()?;
+        check_lr("actor_lr", self.actor_lr)?;
+        check_lr("critic_lr", self.critic_lr)?;
+        check_tau(self.tau)?;
+        kestrel_core::config::at_least("policy_delay", self.policy_delay, 1)?;
+        if !(self.target_noise >= 0.0 && self.target_noise_clip >= 0.0) {
+            return Err(config_err(
+                "target_noise",
+                (self.target_noise, self.target_noise_clip),
+                "sigma and clip must be >= 0",
+            ));
+        }
+        self.exploration.validate()
     }
 }
 

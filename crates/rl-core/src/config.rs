@@ -1,5 +1,5 @@
 //! One vocabulary for configs: a [`ConfigError`] that names the field, the value and the
-//! rule, the range checks every learner applies ([`positive`], [`unit`], [`finite`],
+//! rule, the range checks every learner applies ([`positive`], [`unit()`], [`finite`],
 //! [`at_least`], [`in_range`]), and [`from_toml`], which reads a config and rejects unknown
 //! keys and wrong types with the key's full path and, for text, its line.
 //!

@@ -43,13 +43,13 @@
 //!
 //! ## Training, checkpoints and exact resume
 //!
-//! PPO and TRPO share one loop, [`PgTrainer`] ([`trainer`]), which collects rollouts
+//! PPO and TRPO share one loop, [`PgTrainer`] ([`mod@trainer`]), which collects rollouts
 //! from a [`VecEnv`](kestrel_core::vector::VecEnv) in seeded-episode mode and checkpoints
 //! at rollout boundaries: networks, Adam state, observation statistics, generators, loop
 //! counters and each env copy's current episode, in kestrel-core's checkpoint envelope
 //! (the same `run.json` as the off-policy learners') plus one safetensors file. The entry
 //! points are the same generic family as kestrel-value's and kestrel-ac's: [`train`],
-//! [`train_with_callbacks`], [`trainer`], [`restore`], [`resume`] (and [`train_vec`] for a
+//! [`train_with_callbacks`], [`trainer()`], [`restore`], [`resume`] (and [`train_vec`] for a
 //! caller-built vector env); a resumed run is bit for bit equal to an uninterrupted one.
 //!
 //! ## Observations

@@ -4,7 +4,7 @@
 //! Reads top to bottom: config -> networks -> ALGO LOGIC (the clipped surrogate, eq. 7 of
 //! the paper; the value loss; the entropy bonus; the combined objective, eq. 9) -> the
 //! training loop. The loop itself (rollouts, evaluation, checkpoints, exact resume) is
-//! shared with TRPO in [`crate::trainer`]; this file supplies PPO's [`Algorithm`] impl:
+//! shared with TRPO in [`mod@crate::trainer`]; this file supplies PPO's [`Algorithm`] impl:
 //! Adam over both networks, the learning-rate schedule, and [`ppo_update`].
 
 use kestrel_core::{KRng, config};

@@ -4,7 +4,7 @@
 //! Reads top to bottom: config -> networks -> ALGO LOGIC (surrogate gradient, the
 //! Fisher-vector product from a JVP and a VJP, conjugate gradient, the step scaled to the
 //! trust region, the backtracking line search, the value regression) -> the training loop
-//! (shared with PPO in [`crate::trainer`]; TRPO's [`Algorithm`] impl owns an Adam over the
+//! (shared with PPO in [`mod@crate::trainer`]; TRPO's [`Algorithm`] impl owns an Adam over the
 //! value network only and calls [`trpo_update`]).
 //!
 //! The problem (eq. 14 of the paper): maximize `L(θ) = E[π_θ(a|s)/π_old(a|s) · Â]` subject

@@ -5,7 +5,8 @@
 //!
 //! Read top to bottom: the config ([`DqnConfig`], defaults = the paper, presets for
 //! docs/papers.md §3–§5), the networks ([`DqnAgent`]), the update step ("ALGO LOGIC"), acting,
-//! and the training loop ([`DqnTrainer`], [`train`], [`resume`]).
+//! and DQN in kestrel-core's shared off-policy loop ([`Dqn`], [`DqnTrainer`];
+//! [`crate::train`], [`crate::resume`]).
 //!
 //! The TD target of DQN (Mnih et al. 2015, Algorithm 1 and the loss of eq. 2; written as
 //! eq. 3 of van Hasselt et al. 2016), with the n-step return of the replay buffer:

@@ -1,0 +1,194 @@
+//! The named presets of every actor-critic config, beside the algorithms: the paper rows of
+//! docs/papers.md (`itd3_paper`, `etgl_paper`, `tracking_paper`), our Pendulum-sized `fast`
+//! presets, and ETGL's ablations. Each algorithm file keeps only its `Default` (the paper's
+//! values), so that it reads config → networks → update → act.
+
+use crate::common::NoiseConfig;
+use crate::ddpg::DdpgConfig;
+use crate::etgl::{EtglConfig, NStepMode};
+use crate::offpolicy::OffPolicyConfig;
+use crate::sac::SacConfig;
+use crate::sd3::Sd3Config;
+use crate::td3::Td3Config;
+
+// ddpg
+
+impl DdpgConfig {
+    /// Our Pendulum-sized preset (ours): 64-64 nets, batch 128, γ 0.98, both lr 1e-3,
+    /// τ 0.005, no weight decay, Gaussian σ 0.1 exploration.
+    pub fn fast() -> Self {
+        Self {
+            off: OffPolicyConfig::fast(),
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            critic_weight_decay: 0.0,
+            tau: 0.005,
+            final_layer_init: Some(3e-3),
+            exploration: NoiseConfig::Gaussian { sigma: 0.1 },
+        }
+    }
+
+    /// docs/papers.md §2: actor lr 1e-4, critic lr 1e-3, batch 64, 400-300, OU σ 0.2 (θ 0.15,
+    /// dt 1e-2, no decay), τ 0.005 and no weight decay (ours; the seed gives neither).
+    pub fn etgl_paper() -> Self {
+        Self {
+            critic_weight_decay: 0.0,
+            tau: 0.005,
+            ..Self::default()
+        }
+    }
+
+    /// docs/papers.md §1 (the I-TD3 paper's DDPG row): γ 0.99, actor and critic lr 1e-3,
+    /// τ 0.005, batch 64.
+    pub fn itd3_paper() -> Self {
+        Self {
+            actor_lr: 1e-3,
+            critic_weight_decay: 0.0,
+            tau: 0.005,
+            ..Self::default()
+        }
+    }
+
+    /// docs/papers.md §5 (tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32.
+    pub fn tracking_paper() -> Self {
+        let mut c = Self {
+            actor_lr: 1e-3,
+            ..Self::default()
+        };
+        c.off.buffer_size = 50_000;
+        c.off.batch_size = 32;
+        c
+    }
+}
+
+// td3
+
+impl Td3Config {
+    /// Our Pendulum-sized preset (ours): 64-64 nets, batch 128, γ 0.98, lr 1e-3,
+    /// 1000 random steps; the TD3 mechanics unchanged.
+    pub fn fast() -> Self {
+        Self {
+            off: OffPolicyConfig::fast(),
+            ..Self::default()
+        }
+    }
+
+    /// docs/papers.md §1 (I-TD3 paper's TD3 row): γ 0.99, actor and critic lr 1e-3, τ 0.005,
+    /// batch 64, 400-300 nets.
+    pub fn itd3_paper() -> Self {
+        let mut c = Self::default();
+        c.off.batch_size = 64;
+        c
+    }
+
+    /// docs/papers.md §2 (the extra TD3 row): actor lr 1e-4, critic lr 1e-3, batch 64, 400-300.
+    pub fn etgl_paper() -> Self {
+        let mut c = Self::default();
+        c.off.batch_size = 64;
+        c.actor_lr = 1e-4;
+        c
+    }
+}
+
+// sd3
+
+impl Sd3Config {
+    /// Our Pendulum-sized preset (ours): 64-64 nets, batch 128, γ 0.98, K = 10; each
+    /// pair trained every second step, so that the gradient-step count equals TD3's.
+    pub fn fast() -> Self {
+        let mut off = OffPolicyConfig::fast();
+        off.train_freq = 2;
+        Self {
+            off,
+            num_noise_samples: 10,
+            ..Self::default()
+        }
+    }
+
+    /// docs/papers.md §2: 400-300, actor lr 1e-4, critic lr 1e-3, batch 64, OU σ 0.2
+    /// (θ 0.15, dt 1e-2), K = 50.
+    pub fn etgl_paper() -> Self {
+        let mut c = Self::default();
+        c.off.batch_size = 64;
+        c.actor_lr = 1e-4;
+        c.exploration = NoiseConfig::ou();
+        c
+    }
+}
+
+// sac
+
+impl SacConfig {
+    /// Our Pendulum-sized preset (ours): 64-64 nets, batch 128, γ 0.98, lr 1e-3.
+    pub fn fast() -> Self {
+        Self {
+            off: OffPolicyConfig::fast(),
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            alpha_lr: 1e-3,
+            ..Self::default()
+        }
+    }
+
+    /// docs/papers.md §2: 400-300 nets, actor lr 1e-4, critic lr 1e-3, batch 64.
+    pub fn etgl_paper() -> Self {
+        let mut c = Self::default();
+        c.off.actor_hidden = vec![400, 300];
+        c.off.critic_hidden = vec![400, 300];
+        c.off.batch_size = 64;
+        c.actor_lr = 1e-4;
+        c.critic_lr = 1e-3;
+        c
+    }
+
+    /// docs/papers.md §5 (tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32.
+    pub fn tracking_paper() -> Self {
+        let mut c = Self::default();
+        c.off.buffer_size = 50_000;
+        c.off.batch_size = 32;
+        c.actor_lr = 1e-3;
+        c.critic_lr = 1e-3;
+        c.alpha_lr = 1e-3;
+        c
+    }
+}
+
+// etgl
+
+impl EtglConfig {
+    /// Ablation: a fixed n (Table 3 rows "fixed n = 5", "fixed n = 3").
+    pub fn fixed_n(n: usize) -> Self {
+        Self {
+            n_step: NStepMode::Fixed { n },
+            ..Self::default()
+        }
+    }
+
+    /// Ablation: one-step targets (Table 3 row "n = 1").
+    pub fn one_step() -> Self {
+        Self {
+            n_step: NStepMode::One,
+            ..Self::default()
+        }
+    }
+
+    /// Ablation: one uniform buffer (Table 3 row "w/o dual buffer").
+    pub fn without_dual_buffer() -> Self {
+        Self {
+            dual_buffer: false,
+            ..Self::default()
+        }
+    }
+
+    /// Our small preset (ours): DDPG's `fast` loop (64-64, batch 128, lr 1e-3) with OU
+    /// exploration and the ETGL mechanisms at their paper values.
+    pub fn fast() -> Self {
+        let mut ddpg = DdpgConfig::fast();
+        ddpg.exploration = crate::common::NoiseConfig::ou();
+        ddpg.off = OffPolicyConfig::fast();
+        Self {
+            ddpg,
+            ..Self::default()
+        }
+    }
+}
