@@ -1,6 +1,9 @@
 //! `render_into`, `RayFan::cast_into`, `cast_ray` and `sweep_sphere` allocate nothing: counted
 //! with a wrapping global allocator.
 
+// Unsafe code here: a counting global allocator.
+#![allow(unsafe_code)]
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 

@@ -1,5 +1,8 @@
 //! Matrix products: faer for batched GEMM, a hand-written SIMD matrix-vector kernel for batch 1.
 
+// Unsafe code here: AVX2/AVX-512 matrix kernels (target_feature functions and intrinsics).
+#![allow(unsafe_code)]
+
 use std::cell::Cell;
 
 use faer::mat::{MatMut, MatRef};

@@ -1,5 +1,8 @@
 //! Optimizers (Adam, SGD), global gradient-norm clipping and target-network updates.
 
+// Unsafe code here: the AVX2 Adam step (a target_feature function).
+#![allow(unsafe_code)]
+
 use crate::error::{NnError, Result, shape_err};
 use crate::params::{Param, Parameters};
 

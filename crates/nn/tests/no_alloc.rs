@@ -1,5 +1,8 @@
 //! The acting path allocates nothing once warm (counted by a global allocator).
 
+// Unsafe code here: a counting global allocator.
+#![allow(unsafe_code)]
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 

@@ -3,6 +3,9 @@
 //! Run with the cpprb anchor in the same shell command:
 //! `python /work/shared/anchors/cpprb_per.py && cargo bench -p kestrel-replay --bench replay -- --warm-up-time 1 --measurement-time 3`
 
+// Unsafe code here: the memory-floor bench (raw huge-page gathers).
+#![allow(unsafe_code)]
+
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};

@@ -15,6 +15,9 @@
 //! 2e-15 relative for every priority of a TD error below 1e6 (|t| ≤ 8.3 at α = 0.6,
 //! ε = 1e-6). `x^0 = 1` and `x^1 = x` are exact.
 
+// Unsafe code here: batched SIMD priority powers (target_feature functions and intrinsics).
+#![allow(unsafe_code)]
+
 // The helpers are `inline(always)` so that the SIMD copies of the loop get their own
 // vectorized bodies rather than calls to a scalar version.
 #![allow(clippy::inline_always)]

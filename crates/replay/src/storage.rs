@@ -1,5 +1,8 @@
 //! Row-major ring storage and the caller-allocated [`Batch`].
 
+// Unsafe code here: cache-line-aligned records in huge pages (raw allocation, byte views).
+#![allow(unsafe_code)]
+
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use serde::{Deserialize, Serialize};

@@ -2,6 +2,9 @@
 //! the phase split that makes strided, unpadded unfolding a plain copy, compiled for AVX2 when
 //! the CPU has it. Used by [`super::Conv2d`].
 
+// Unsafe code here: the AVX2 unfold/fold kernels (target_feature functions).
+#![allow(unsafe_code)]
+
 #[derive(Clone, Copy)]
 pub(super) struct ConvGeom {
     pub(super) c: usize,

@@ -11,6 +11,9 @@
 //! function of the current leaves: round-off cannot accumulate over millions of
 //! updates, and a node is exactly zero if and only if all leaves below it are zero.
 
+// Unsafe code here: calls into the SIMD select of `simd.rs`.
+#![allow(unsafe_code)]
+
 use crate::error::ReplayError;
 
 #[cfg(target_arch = "x86_64")]

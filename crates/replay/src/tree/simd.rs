@@ -6,6 +6,9 @@
 //!
 //! Everything here is x86_64 only.
 
+// Unsafe code here: the AVX-512 and AVX2+FMA tree select (intrinsics).
+#![allow(unsafe_code)]
+
 use super::{Group, K, KTree, Op, SumTree, pick};
 
 /// [`SumOp::combine`] in one register, in the same pairwise order (adjacent pairs, then
