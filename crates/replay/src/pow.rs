@@ -17,7 +17,6 @@
 
 // Unsafe code here: batched SIMD priority powers (target_feature functions and intrinsics).
 #![allow(unsafe_code)]
-
 // The helpers are `inline(always)` so that the SIMD copies of the loop get their own
 // vectorized bodies rather than calls to a scalar version.
 #![allow(clippy::inline_always)]

@@ -943,6 +943,25 @@ impl Batch {
         &self.n_steps
     }
 
+    /// The fixed-n replay mode (ETGL's ablation, docs/papers.md §2): the loss weights that
+    /// keep a row only if its window has the full `n` steps or ends in a terminal, for a
+    /// batch sampled with `NStep::new(n, γ)`. Rows whose window was shortened (by a time
+    /// limit or by the end of the stored stream) get weight 0; the kept rows get
+    /// `len / kept`, so that a weighted mean is the mean over the kept rows. Writes the
+    /// weights into `out` and returns the number of rows kept.
+    pub fn full_window_weights(&self, n: usize, out: &mut Vec<f32>) -> usize {
+        let keep = |i: usize| self.n_steps()[i] as usize >= n || self.terminated()[i] != 0.0;
+        let kept = (0..self.len()).filter(|&i| keep(i)).count();
+        let w = if kept == 0 {
+            0.0
+        } else {
+            self.len() as f32 / kept as f32
+        };
+        out.clear();
+        out.extend((0..self.len()).map(|i| if keep(i) { w } else { 0.0 }));
+        kept
+    }
+
     /// Storage slots of the rows.
     pub fn indices(&self) -> &[usize] {
         &self.indices

@@ -64,6 +64,18 @@ pub(crate) fn config_err(
     AcError::Config(ConfigError::range(field, value, reason))
 }
 
+/// The exploration noise's state, as its exact bits in JSON.
+impl crate::offpolicy::StateValue for Noise {
+    fn to_text(&self) -> Result<String, AcError> {
+        crate::offpolicy::to_json(&self.state_bits())
+    }
+    fn set_text(&mut self, text: &str) -> Result<(), AcError> {
+        let bits: Vec<u32> =
+            serde_json::from_str(text).map_err(|e| ck_msg(format!("noise state: {e}")))?;
+        self.set_state_bits(&bits)
+    }
+}
+
 /// A checkpoint of this crate that holds a bad value (in the agent file).
 pub(crate) fn ck_msg(msg: impl Into<String>) -> AcError {
     AcError::Checkpoint(CheckpointError::corrupt(

@@ -18,7 +18,7 @@
 
 use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_core::{KRng, SeedStream};
-use kestrel_nn::{Adam, AdamConfig, Checkpoint, Parameters, Sequential, Tensor, loss};
+use kestrel_nn::{Adam, AdamConfig, Parameters, Sequential, Tensor, loss};
 use kestrel_replay::Batch;
 use serde::{Deserialize, Serialize};
 
@@ -28,8 +28,7 @@ use crate::common::{
     check_lr, check_tau, check_value, config_err, init_last_layer_uniform, soft_update,
 };
 use crate::offpolicy::{
-    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Setup, ck_err, parse_meta,
-    to_json,
+    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Part, Setup, StateValue,
 };
 
 /// DDPG hyper-parameters. `Default` is the paper's (Lillicrap et al. 2015, §7).
@@ -105,7 +104,7 @@ impl DdpgConfig {
 // Networks
 // ---------------------------------------------------------------------------------------
 
-/// What ETGL adds to DDPG's exploration (see [`crate::etgl`]): it may change the noisy
+/// What an extension adds to DDPG's exploration (ETGL's goal bias and εt-greedy): it may change the noisy
 /// action, sees every transition, and has a state that checkpoints save.
 pub(crate) trait ExplorationHook: Send {
     /// Changes the noisy action `a` (in `[-1, 1]`, clipped again afterwards).
@@ -118,6 +117,15 @@ pub(crate) trait ExplorationHook: Send {
     fn state(&self) -> Result<String, AcError>;
     /// Restores [`ExplorationHook::state`].
     fn set_state(&mut self, json: &str) -> Result<(), AcError>;
+}
+
+impl StateValue for Box<dyn ExplorationHook> {
+    fn to_text(&self) -> Result<String, AcError> {
+        self.state()
+    }
+    fn set_text(&mut self, text: &str) -> Result<(), AcError> {
+        self.set_state(text)
+    }
 }
 
 /// DDPG's state: actor μ, critic Q, targets, optimizers, noise.
@@ -133,8 +141,10 @@ pub(crate) struct Ddpg {
     /// ETGL's exploration (goal bias, εt-greedy): changes the noisy action in place.
     pub hook: Option<Box<dyn ExplorationHook>>,
     /// ETGL's fixed-n ablation: the critic loss keeps only rows with a full n-step window
-    /// ([`crate::etgl::fixed_n_weights`]).
+    /// (kestrel-replay's fixed-n mode, [`Batch::full_window_weights`]).
     pub fixed_n: Option<usize>,
+    /// The fixed-n weights of the last batch (reused).
+    weights: Vec<f32>,
     pub algo: &'static str,
 }
 
@@ -162,6 +172,7 @@ impl Ddpg {
             noise: Noise::new(cfg.exploration, ad),
             hook: None,
             fixed_n: None,
+            weights: Vec::new(),
             algo: "ddpg",
             cfg: cfg.clone(),
         })
@@ -204,8 +215,8 @@ impl Ddpg {
         let (l, kept) = match self.fixed_n {
             None => (loss::mse(&q, &y)?, b),
             Some(n) => {
-                let (w, kept) = crate::etgl::fixed_n_weights(batch, n);
-                (loss::weighted_mse(&q, &y, &w)?, kept)
+                let kept = batch.full_window_weights(n, &mut self.weights);
+                (loss::weighted_mse(&q, &y, &self.weights)?, kept)
             }
         };
         check_value(l.value, "DDPG critic loss", step)?;
@@ -292,39 +303,23 @@ impl Learner for Ddpg {
         )
     }
 
-    fn save_state(&self, ck: &mut Checkpoint) -> Result<(), AcError> {
-        ck.add_params("train.actor.", &self.actor)?;
-        ck.add_params("train.actor_t.", &self.actor_t)?;
-        ck.add_params("train.critic.", &self.critic)?;
-        ck.add_params("train.critic_t.", &self.critic_t)?;
-        ck.add_adam("train.actor_opt.", &self.actor_opt)?;
-        ck.add_adam("train.critic_opt.", &self.critic_opt)?;
-        ck.set_metadata("train.noise", to_json(&self.noise.state_bits())?);
-        if let Some(hook) = &self.hook {
-            ck.set_metadata("train.exploration", hook.state()?);
-        }
-        Ok(())
-    }
-
-    fn load_state(&mut self, ck: &Checkpoint) -> Result<(), AcError> {
-        ck.restore_params("train.actor.", &mut self.actor)
-            .map_err(ck_err("actor"))?;
-        ck.restore_params("train.actor_t.", &mut self.actor_t)
-            .map_err(ck_err("target actor"))?;
-        ck.restore_params("train.critic.", &mut self.critic)
-            .map_err(ck_err("critic"))?;
-        ck.restore_params("train.critic_t.", &mut self.critic_t)
-            .map_err(ck_err("target critic"))?;
-        ck.restore_adam("train.actor_opt.", &mut self.actor_opt)
-            .map_err(ck_err("actor optimizer"))?;
-        ck.restore_adam("train.critic_opt.", &mut self.critic_opt)
-            .map_err(ck_err("critic optimizer"))?;
-        let bits: Vec<u32> = parse_meta(ck, "train.noise")?;
-        self.noise.set_state_bits(&bits)?;
+    fn state_parts(&mut self) -> Vec<Part<'_>> {
+        let mut parts = vec![
+            Part::Params(
+                "train.actor.".into(),
+                &mut self.actor as &mut dyn Parameters,
+            ),
+            Part::Params("train.actor_t.".into(), &mut self.actor_t),
+            Part::Params("train.critic.".into(), &mut self.critic),
+            Part::Params("train.critic_t.".into(), &mut self.critic_t),
+            Part::Adam("train.actor_opt.".into(), &mut self.actor_opt),
+            Part::Adam("train.critic_opt.".into(), &mut self.critic_opt),
+            Part::Value("train.noise", &mut self.noise),
+        ];
         if let Some(hook) = &mut self.hook {
-            hook.set_state(crate::offpolicy::meta(ck, "train.exploration")?)?;
+            parts.push(Part::Value("train.exploration", hook));
         }
-        Ok(())
+        parts
     }
 }
 

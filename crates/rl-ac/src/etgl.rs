@@ -34,7 +34,8 @@
 //! time limit, or its later steps are not stored (still running, or overwritten) — it
 //! shortens n to what is available and bootstraps early, `γ^k Q′(s_{t+k})`, k < n_max.
 //! A fixed n does not adapt: such a row has no n-step target and is left out of the critic
-//! loss ([`fixed_n_weights`]; the loss is the mean over the rows that have one, the actor
+//! loss ([`Batch::full_window_weights`](kestrel_replay::Batch::full_window_weights),
+//! kestrel-replay's fixed-n mode; the loss is the mean over the rows that have one, the actor
 //! still sees every row). This is Dopamine's rule for fixed n-step replay (a transition
 //! is valid only with n stored successors or a terminal among them). On episodes that end
 //! in a terminal the two rules agree row for row; on time-limited episodes (Pendulum,
@@ -271,30 +272,6 @@ impl EtglConfig {
             ReplaySpec::Uniform
         }
     }
-}
-
-/// The critic-loss weights of the fixed-n rule for a batch sampled with `NStep::new(n, γ)`:
-/// a row keeps its target if its window has the full n steps (`n_steps == n`) or ends in
-/// a terminal; the other rows (a window shortened by a time limit or by the end of the
-/// stored stream) get weight 0. The kept rows get weight `b / kept`, so that the weighted
-/// mean is the mean over the kept rows. Returns the weights and the number kept.
-pub fn fixed_n_weights(batch: &kestrel_replay::Batch, n: usize) -> (Vec<f32>, usize) {
-    let keep: Vec<bool> = batch
-        .n_steps()
-        .iter()
-        .zip(batch.terminated())
-        .map(|(&k, &d)| k as usize >= n || d != 0.0)
-        .collect();
-    let kept = keep.iter().filter(|&&k| k).count();
-    let w = if kept == 0 {
-        0.0
-    } else {
-        batch.len() as f32 / kept as f32
-    };
-    (
-        keep.iter().map(|&k| if k { w } else { 0.0 }).collect(),
-        kept,
-    )
 }
 
 /// A goal direction in action space, from the observation.
@@ -681,7 +658,8 @@ mod tests {
             let mut batch = Batch::new(64, 1, 1);
             let mut rng = kestrel_core::seed::rng_from_seed(4);
             buf.sample_into(&mut batch, &mut rng).unwrap();
-            let (w, kept) = fixed_n_weights(&batch, 5);
+            let mut w = Vec::new();
+            let kept = batch.full_window_weights(5, &mut w);
             let mut rows_kept = 0;
             for i in 0..batch.len() {
                 let t = batch.obs_row(i)[0] as usize;

@@ -51,7 +51,7 @@ use kestrel_core::checkpoint::{CheckpointError, RunCheckpoint};
 use kestrel_core::offpolicy::{Experience, OffPolicyAlgorithm, OffPolicyLoop, Schedule, Tick};
 use kestrel_core::resume::RngState;
 use kestrel_core::{Env, KRng, SeedStream};
-use kestrel_nn::Checkpoint;
+use kestrel_nn::{Checkpoint, Parameters};
 use kestrel_replay::{Batch, DualGoal, DualGoalConfig, NStep, ReplayConfig, Transition, Uniform};
 use rand::Rng;
 use serde::de::DeserializeOwned;
@@ -251,12 +251,83 @@ pub(crate) trait Learner {
     fn observe(&mut self, _obs: &[f32], _action: &[f32], _next_obs: &[f32]) {}
     /// The agent to hand back.
     fn to_agent(&self, scaler: &ActionScaler) -> Agent;
-    /// Writes every network, target network, optimizer, noise state and counter into `ck`
-    /// (tensor names and metadata keys under `train.`).
-    fn save_state(&self, ck: &mut Checkpoint) -> Result<(), AcError>;
-    /// Restores what [`Learner::save_state`] wrote, into a learner built from the same
-    /// config and dimensions.
-    fn load_state(&mut self, ck: &Checkpoint) -> Result<(), AcError>;
+    /// Every part of the training state (networks, target networks, optimizers, noise,
+    /// counters) with its name in the checkpoint: one list, which [`save_parts`] writes and
+    /// [`load_parts`] reads back, so the two directions cannot drift.
+    fn state_parts(&mut self) -> Vec<Part<'_>>;
+    /// Checks what [`load_parts`] restored (counters in range).
+    fn check_state(&self) -> Result<(), AcError> {
+        Ok(())
+    }
+}
+
+/// One part of a learner's training state, named as it is in the checkpoint (tensor
+/// prefixes and metadata keys under `train.`).
+pub(crate) enum Part<'a> {
+    /// A network (or several): tensors `{prefix}{pytorch name}`.
+    Params(String, &'a mut dyn Parameters),
+    /// An optimizer's moments and step count.
+    Adam(String, &'a mut kestrel_nn::Adam),
+    /// A counter or an exploration state, as metadata text.
+    Value(&'static str, &'a mut dyn StateValue),
+}
+
+/// A value kept in checkpoint metadata, exactly (floats as bits).
+pub(crate) trait StateValue {
+    /// The value as text.
+    fn to_text(&self) -> Result<String, AcError>;
+    /// Restores [`StateValue::to_text`].
+    fn set_text(&mut self, text: &str) -> Result<(), AcError>;
+}
+
+impl StateValue for u64 {
+    fn to_text(&self) -> Result<String, AcError> {
+        Ok(self.to_string())
+    }
+    fn set_text(&mut self, text: &str) -> Result<(), AcError> {
+        *self = text
+            .parse()
+            .map_err(|e| crate::common::ck_msg(format!("counter {text:?}: {e}")))?;
+        Ok(())
+    }
+}
+
+impl StateValue for usize {
+    fn to_text(&self) -> Result<String, AcError> {
+        Ok(self.to_string())
+    }
+    fn set_text(&mut self, text: &str) -> Result<(), AcError> {
+        *self = text
+            .parse()
+            .map_err(|e| crate::common::ck_msg(format!("counter {text:?}: {e}")))?;
+        Ok(())
+    }
+}
+
+/// Writes every part into `ck`.
+pub(crate) fn save_parts(parts: Vec<Part<'_>>, ck: &mut Checkpoint) -> Result<(), AcError> {
+    for part in parts {
+        match part {
+            Part::Params(prefix, net) => ck.add_params(&prefix, &*net)?,
+            Part::Adam(prefix, adam) => ck.add_adam(&prefix, adam)?,
+            Part::Value(key, v) => ck.set_metadata(key, v.to_text()?),
+        }
+    }
+    Ok(())
+}
+
+/// Restores every part from `ck`, naming the part that fails.
+pub(crate) fn load_parts(parts: Vec<Part<'_>>, ck: &Checkpoint) -> Result<(), AcError> {
+    for part in parts {
+        match part {
+            Part::Params(prefix, net) => {
+                ck.restore_params(&prefix, net).map_err(ck_err(&prefix))?
+            }
+            Part::Adam(prefix, adam) => ck.restore_adam(&prefix, adam).map_err(ck_err(&prefix))?,
+            Part::Value(key, v) => v.set_text(meta(ck, key)?)?,
+        }
+    }
+    Ok(())
 }
 
 /// The sizes a learner is built for.
@@ -548,9 +619,9 @@ impl<C: Serialize> OffPolicyAlgorithm for ActorCritic<C> {
         self.learner.to_agent(&self.dims.scaler)
     }
 
-    fn snapshot(&self, ck: &mut RunCheckpoint) -> Result<(), AcError> {
+    fn snapshot(&mut self, ck: &mut RunCheckpoint) -> Result<(), AcError> {
         let mut c = self.agent().to_checkpoint()?;
-        self.learner.save_state(&mut c)?;
+        save_parts(self.learner.state_parts(), &mut c)?;
         c.set_metadata("train.rngs", to_json(&self.rngs.states())?);
         ck.add_part(AGENT_FILE, c.to_bytes()?);
         ck.add_part(REPLAY_FILE, self.buffer.to_bytes());
@@ -568,7 +639,8 @@ impl<C: Serialize> OffPolicyAlgorithm for ActorCritic<C> {
             )
             .into());
         }
-        self.learner.load_state(&c)?;
+        load_parts(self.learner.state_parts(), &c)?;
+        self.learner.check_state()?;
         self.rngs = Rngs::restore(&parse_meta(&c, "train.rngs")?)?;
         self.buffer = buffer;
         Ok(())

@@ -20,7 +20,7 @@
 
 use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_core::{KRng, SeedStream};
-use kestrel_nn::{Adam, AdamConfig, Checkpoint, Param, Parameters, Sequential, Tensor, loss};
+use kestrel_nn::{Adam, AdamConfig, Param, Parameters, Sequential, Tensor, loss};
 use kestrel_replay::Batch;
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -32,7 +32,7 @@ use crate::common::{
     check_value, config_err, head_mlp, soft_update,
 };
 use crate::offpolicy::{
-    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Setup, ck_err, parse_meta,
+    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Part, Setup,
 };
 
 /// SAC hyper-parameters. `Default` is the authors' (Haarnoja et al. 2018b, Table 1).
@@ -339,35 +339,17 @@ impl Learner for Sac {
         )
     }
 
-    fn save_state(&self, ck: &mut Checkpoint) -> Result<(), AcError> {
-        ck.add_params("train.actor.", &self.actor)?;
-        ck.add_params("train.critics.", &self.critics[..])?;
-        ck.add_params("train.critics_t.", &self.critics_t[..])?;
-        ck.add_params("train.", &self.log_alpha)?;
-        ck.add_adam("train.actor_opt.", &self.actor_opt)?;
-        ck.add_adam("train.critic_opt.", &self.critic_opt)?;
-        ck.add_adam("train.alpha_opt.", &self.alpha_opt)?;
-        ck.set_metadata("train.updates", self.updates.to_string());
-        Ok(())
-    }
-
-    fn load_state(&mut self, ck: &Checkpoint) -> Result<(), AcError> {
-        ck.restore_params("train.actor.", &mut self.actor)
-            .map_err(ck_err("actor"))?;
-        ck.restore_params("train.critics.", &mut self.critics[..])
-            .map_err(ck_err("critics"))?;
-        ck.restore_params("train.critics_t.", &mut self.critics_t[..])
-            .map_err(ck_err("target critics"))?;
-        ck.restore_params("train.", &mut self.log_alpha)
-            .map_err(ck_err("log alpha"))?;
-        ck.restore_adam("train.actor_opt.", &mut self.actor_opt)
-            .map_err(ck_err("actor optimizer"))?;
-        ck.restore_adam("train.critic_opt.", &mut self.critic_opt)
-            .map_err(ck_err("critic optimizer"))?;
-        ck.restore_adam("train.alpha_opt.", &mut self.alpha_opt)
-            .map_err(ck_err("alpha optimizer"))?;
-        self.updates = parse_meta(ck, "train.updates")?;
-        Ok(())
+    fn state_parts(&mut self) -> Vec<Part<'_>> {
+        vec![
+            Part::Params("train.actor.".into(), &mut self.actor),
+            Part::Params("train.critics.".into(), &mut self.critics),
+            Part::Params("train.critics_t.".into(), &mut self.critics_t),
+            Part::Params("train.".into(), &mut self.log_alpha),
+            Part::Adam("train.actor_opt.".into(), &mut self.actor_opt),
+            Part::Adam("train.critic_opt.".into(), &mut self.critic_opt),
+            Part::Adam("train.alpha_opt.".into(), &mut self.alpha_opt),
+            Part::Value("train.updates", &mut self.updates),
+        ]
     }
 }
 

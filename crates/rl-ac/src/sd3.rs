@@ -23,7 +23,7 @@
 
 use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_core::{KRng, SeedStream};
-use kestrel_nn::{Adam, AdamConfig, Checkpoint, Parameters, Sequential, Tensor, loss};
+use kestrel_nn::{Adam, AdamConfig, Parameters, Sequential, Tensor, loss};
 use kestrel_replay::Batch;
 use serde::{Deserialize, Serialize};
 
@@ -33,8 +33,7 @@ use crate::common::{
     check_lr, check_tau, check_value, clipped_normal, config_err, soft_update,
 };
 use crate::offpolicy::{
-    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Setup, ck_err, parse_meta,
-    to_json,
+    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Part, Setup,
 };
 
 /// Which target SD3 computes.
@@ -374,44 +373,30 @@ impl Learner for Sd3 {
         )
     }
 
-    fn save_state(&self, ck: &mut Checkpoint) -> Result<(), AcError> {
-        ck.add_params("train.actors.", &self.actors[..])?;
-        ck.add_params("train.actors_t.", &self.actors_t[..])?;
-        ck.add_params("train.critics.", &self.critics[..])?;
-        ck.add_params("train.critics_t.", &self.critics_t[..])?;
-        for i in 0..2 {
-            ck.add_adam(&format!("train.actor_opt{i}."), &self.actor_opts[i])?;
-            ck.add_adam(&format!("train.critic_opt{i}."), &self.critic_opts[i])?;
-        }
-        ck.set_metadata("train.noise", to_json(&self.noise.state_bits())?);
-        ck.set_metadata("train.next_pair", self.next.to_string());
-        Ok(())
+    fn state_parts(&mut self) -> Vec<Part<'_>> {
+        let [a0, a1] = &mut self.actor_opts;
+        let [c0, c1] = &mut self.critic_opts;
+        vec![
+            Part::Params("train.actors.".into(), &mut self.actors),
+            Part::Params("train.actors_t.".into(), &mut self.actors_t),
+            Part::Params("train.critics.".into(), &mut self.critics),
+            Part::Params("train.critics_t.".into(), &mut self.critics_t),
+            Part::Adam("train.actor_opt0.".into(), a0),
+            Part::Adam("train.critic_opt0.".into(), c0),
+            Part::Adam("train.actor_opt1.".into(), a1),
+            Part::Adam("train.critic_opt1.".into(), c1),
+            Part::Value("train.noise", &mut self.noise),
+            Part::Value("train.next_pair", &mut self.next),
+        ]
     }
 
-    fn load_state(&mut self, ck: &Checkpoint) -> Result<(), AcError> {
-        ck.restore_params("train.actors.", &mut self.actors[..])
-            .map_err(ck_err("actors"))?;
-        ck.restore_params("train.actors_t.", &mut self.actors_t[..])
-            .map_err(ck_err("target actors"))?;
-        ck.restore_params("train.critics.", &mut self.critics[..])
-            .map_err(ck_err("critics"))?;
-        ck.restore_params("train.critics_t.", &mut self.critics_t[..])
-            .map_err(ck_err("target critics"))?;
-        for i in 0..2 {
-            ck.restore_adam(&format!("train.actor_opt{i}."), &mut self.actor_opts[i])
-                .map_err(ck_err("actor optimizer"))?;
-            ck.restore_adam(&format!("train.critic_opt{i}."), &mut self.critic_opts[i])
-                .map_err(ck_err("critic optimizer"))?;
-        }
-        let bits: Vec<u32> = parse_meta(ck, "train.noise")?;
-        self.noise.set_state_bits(&bits)?;
-        let next: usize = parse_meta(ck, "train.next_pair")?;
-        if next > 1 {
+    fn check_state(&self) -> Result<(), AcError> {
+        if self.next > 1 {
             return Err(crate::common::ck_msg(format!(
-                "train.next_pair is {next}, not 0 or 1"
+                "train.next_pair is {}, not 0 or 1",
+                self.next
             )));
         }
-        self.next = next;
         Ok(())
     }
 }

@@ -14,7 +14,7 @@
 
 use kestrel_core::offpolicy::BuildOffPolicy;
 use kestrel_core::{KRng, SeedStream};
-use kestrel_nn::{Adam, AdamConfig, Checkpoint, Parameters, Sequential, Tensor, loss};
+use kestrel_nn::{Adam, AdamConfig, Parameters, Sequential, Tensor, loss};
 use kestrel_replay::Batch;
 use serde::{Deserialize, Serialize};
 
@@ -24,8 +24,7 @@ use crate::common::{
     check_lr, check_tau, check_value, clipped_normal, config_err, soft_update,
 };
 use crate::offpolicy::{
-    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Setup, ck_err, parse_meta,
-    to_json,
+    ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Part, Setup,
 };
 
 /// TD3 hyper-parameters. `Default` is the paper's (Fujimoto et al. 2018, Table 3).
@@ -247,36 +246,18 @@ impl Learner for Td3 {
         )
     }
 
-    fn save_state(&self, ck: &mut Checkpoint) -> Result<(), AcError> {
-        ck.add_params("train.actor.", &self.actor)?;
-        ck.add_params("train.actor_t.", &self.actor_t)?;
-        ck.add_params("train.critics.", &self.critics[..])?;
-        ck.add_params("train.critics_t.", &self.critics_t[..])?;
-        ck.add_adam("train.actor_opt.", &self.actor_opt)?;
-        ck.add_adam("train.critic_opt.", &self.critic_opt)?;
-        ck.set_metadata("train.noise", to_json(&self.noise.state_bits())?);
-        // The delayed-update phase: the actor moves when `updates % policy_delay == 0`.
-        ck.set_metadata("train.updates", self.updates.to_string());
-        Ok(())
-    }
-
-    fn load_state(&mut self, ck: &Checkpoint) -> Result<(), AcError> {
-        ck.restore_params("train.actor.", &mut self.actor)
-            .map_err(ck_err("actor"))?;
-        ck.restore_params("train.actor_t.", &mut self.actor_t)
-            .map_err(ck_err("target actor"))?;
-        ck.restore_params("train.critics.", &mut self.critics[..])
-            .map_err(ck_err("critics"))?;
-        ck.restore_params("train.critics_t.", &mut self.critics_t[..])
-            .map_err(ck_err("target critics"))?;
-        ck.restore_adam("train.actor_opt.", &mut self.actor_opt)
-            .map_err(ck_err("actor optimizer"))?;
-        ck.restore_adam("train.critic_opt.", &mut self.critic_opt)
-            .map_err(ck_err("critic optimizer"))?;
-        let bits: Vec<u32> = parse_meta(ck, "train.noise")?;
-        self.noise.set_state_bits(&bits)?;
-        self.updates = parse_meta(ck, "train.updates")?;
-        Ok(())
+    fn state_parts(&mut self) -> Vec<Part<'_>> {
+        vec![
+            Part::Params("train.actor.".into(), &mut self.actor),
+            Part::Params("train.actor_t.".into(), &mut self.actor_t),
+            Part::Params("train.critics.".into(), &mut self.critics),
+            Part::Params("train.critics_t.".into(), &mut self.critics_t),
+            Part::Adam("train.actor_opt.".into(), &mut self.actor_opt),
+            Part::Adam("train.critic_opt.".into(), &mut self.critic_opt),
+            Part::Value("train.noise", &mut self.noise),
+            // The delayed-update phase: the actor moves when `updates % policy_delay == 0`.
+            Part::Value("train.updates", &mut self.updates),
+        ]
     }
 }
 

@@ -182,7 +182,7 @@ pub trait OffPolicyAlgorithm {
     fn agent(&self) -> Self::Agent;
     /// The whole algorithm state (networks, targets, optimizers, buffer, generators,
     /// counters) as named parts.
-    fn snapshot(&self, ck: &mut RunCheckpoint) -> Result<(), Self::Error>;
+    fn snapshot(&mut self, ck: &mut RunCheckpoint) -> Result<(), Self::Error>;
     /// Restores what [`snapshot`](Self::snapshot) wrote, into an algorithm built from the
     /// same config, seed and env.
     fn restore(&mut self, ck: &RunCheckpoint) -> Result<(), Self::Error>;
@@ -582,7 +582,7 @@ where
 
     /// Ends the run: writes the final checkpoint (with a run directory) and returns the
     /// agent and the report.
-    pub fn finish(self) -> Result<(A::Agent, TrainReport), A::Error> {
+    pub fn finish(mut self) -> Result<(A::Agent, TrainReport), A::Error> {
         if self.run.is_some() {
             self.write_checkpoint()?;
         }
@@ -590,7 +590,7 @@ where
     }
 
     /// The whole run state as a [`RunCheckpoint`] (in memory).
-    pub fn checkpoint(&self) -> Result<RunCheckpoint, A::Error> {
+    pub fn checkpoint(&mut self) -> Result<RunCheckpoint, A::Error> {
         let mut ck = RunCheckpoint::new();
         self.algo.snapshot(&mut ck)?;
         let mut state = self.s.clone();
@@ -613,12 +613,12 @@ where
 
     /// Writes the run checkpoint into the run directory (the parts, then `run.json`, each
     /// atomically).
-    pub fn write_checkpoint(&self) -> Result<(), A::Error> {
-        let Some(run) = &self.run else {
+    pub fn write_checkpoint(&mut self) -> Result<(), A::Error> {
+        let Some(dir) = self.run.as_ref().map(|r| r.path().to_path_buf()) else {
             return Err(TrainError::from(CheckpointError::NoRunDir).into());
         };
         let ck = self.checkpoint()?;
-        ck.write(run.path()).map_err(TrainError::from)?;
+        ck.write(&dir).map_err(TrainError::from)?;
         Ok(())
     }
 }

@@ -1055,7 +1055,7 @@ impl OffPolicyAlgorithm for Dqn {
         self.agent.clone()
     }
 
-    fn snapshot(&self, ck: &mut RunCheckpoint) -> Result<(), ValueError> {
+    fn snapshot(&mut self, ck: &mut RunCheckpoint) -> Result<(), ValueError> {
         let mut c = self.agent.to_checkpoint()?;
         c.set_metadata("train.sample_rng", json(&RngState::of(&self.sample_rng))?);
         c.set_metadata("train.last_loss_bits", self.last_loss.to_bits().to_string());
