@@ -29,7 +29,7 @@ use kestrel_core::offpolicy::{
     BuildOffPolicy, Experience, OffPolicyAlgorithm, OffPolicyLoop, Schedule, Tick,
 };
 use kestrel_core::resume::RngState;
-use kestrel_core::{Env, KRng, SeedStream, Space};
+use kestrel_core::{Env, KRng, SeedStream, Space, config};
 use kestrel_nn::{
     Adam, AdamConfig, Checkpoint, Parameters, Tensor, clip_grad_norm, hard_update, loss,
     polyak_update,
@@ -197,191 +197,16 @@ impl DqnConfig {
         self
     }
 
-    /// docs/papers.md §3 (corridor thesis): 50k steps, ε 0.9 → 0.01 over 60%, lr 1e-4, batch
-    /// 64, buffer 50k (paper); multi-input Nature CNN + linear 16 when the env declares an
-    /// image; early stopping (10 evaluations, minimum 40k; evaluate every 500 steps). The
-    /// rest is ours: learning starts 1000, train every 4 steps, target copy every 1000.
-    pub fn corridor() -> Self {
-        Self {
-            lr: 1e-4,
-            batch_size: 64,
-            buffer_size: 50_000,
-            learning_starts: 1_000,
-            target_update: TargetUpdate::Hard { every: 1_000 },
-            exploration: EpsilonSchedule::linear(0.9, 0.01, 0.6),
-            net: QNetConfig {
-                hidden: vec![256, 256],
-                ..QNetConfig::default()
-            },
-            early_stop: Some(EarlyStop::thesis()),
-            ..Self::default()
-        }
-    }
-
-    /// docs/papers.md §4 (kinodynamic planning): 4 × 512 ReLU MLP, Adam lr 5e-4, γ 0.9, ε 1.0 →
-    /// 0.05 over 90%, PER α 0.6 β 0.4 with max-normalized IS weights, an update after every
-    /// 1024 new experiences (paper). Ours: 64 gradient steps of batch 64 per update, buffer
-    /// 100k, learning starts 1024, target copy every 2048 steps (the paper copies every
-    /// 30 000 episodes of a 25M-episode run), β annealed to 1, and the Huber loss (δ = 1) of
-    /// the default: the paper's eq. 9 is the MSE, but on eq. 3's ±1000 rewards the MSE learns
-    /// a nearly constant Q and fails (see [`DqnConfig::kinodynamic_small`] for the numbers).
-    /// For a run of a few hundred thousand steps use [`DqnConfig::kinodynamic_small`].
-    pub fn kinodynamic() -> Self {
-        Self {
-            gamma: 0.9,
-            lr: 5e-4,
-            batch_size: 64,
-            buffer_size: 100_000,
-            learning_starts: 1_024,
-            train_freq: 1_024,
-            gradient_steps: 64,
-            target_update: TargetUpdate::Hard { every: 2_048 },
-            exploration: EpsilonSchedule::linear(1.0, 0.05, 0.9),
-            per: Some(PerConfig::default()),
-            ..Self::default()
-        }
-    }
-
-    /// docs/papers.md §4 at a test-sized budget: [`KINODYNAMIC_SMALL_STEPS`] = 300 000 env steps
-    /// (about 5000 episodes; the paper trains 25M episodes) for scenario 2 of the double
-    /// integrator with normalized observations and relative goals. On the 3-D scenario-2
-    /// benchmark (500 instances from random starts at rest) it reaches 93.6%, 93.2%, 94.0%,
-    /// 94.6% and 91.0% success for training seeds 0 to 4; about 30 s of training in release
-    /// on one core.
-    ///
-    /// | field | value | source |
-    /// |---|---|---|
-    /// | γ | 0.9 | paper |
-    /// | Adam lr | 5e-4 | paper |
-    /// | PER α, β0 | 0.6, 0.4, weights over their buffer max | paper |
-    /// | ε | 1.0 → 0.05 over 50% | paper's end points; ours: 50% (paper 90%) |
-    /// | net | 128-128 ReLU MLP | ours (paper 4 × 512) |
-    /// | loss | Huber δ = 1 | ours (paper MSE) |
-    /// | updates | 16 steps of batch 64 every 64 env steps | ours (paper: every 1024) |
-    /// | target | hard copy every 1000 env steps | ours |
-    /// | β annealing | 0.4 → 1 over the run's 75 000 batches | ours |
-    /// | buffer, learning starts | 300 000 (the whole run), 1024 | ours |
-    ///
-    /// Why (each number: mean success over training seeds 0–1 or 0–4, 500 instances):
-    ///
-    /// - **Budget.** The old test budget (60k steps, 32 gradient steps per 64) gave 84.2%;
-    ///   66 of its 79 failures were speed violations. Its Q-values at
-    ///   `|vᵢ| = 2 m/s` were about −30 for every action, the violating one included, where
-    ///   the target is −1000: the speed-limit cliff had not been learned. Doubling the
-    ///   gradient steps at 60k gave 85.7%; 200k steps gave 94.0% (2 seeds); 300k steps
-    ///   with a quarter of the gradient steps per env step gave 92.3% over 5 seeds (seeds
-    ///   3 and 4: 89.6%, 87.6%), and 83.6% with twice those gradient steps. More episodes,
-    ///   not more gradient steps per sample, is what teaches the cliff.
-    /// - **128-128.** At 300k steps, 64-64 gave 92.3% (87.6–96.2%), 128-128 93.3%
-    ///   (91.0–94.6%) over 5 seeds, at 2.7 times the training time.
-    /// - **Huber, not MSE.** The per-step reward (−distance, a few metres) is tiny next to
-    ///   the ±1000 terminal rewards, and the action gaps are small (one step changes the
-    ///   velocity by 0.1 m/s). With the MSE the terminal errors dominate the gradient: at
-    ///   60k steps the MSE gave 1.7% (Q ≈ −21 at every state), 1.0% with a 256-256 net;
-    ///   Huber δ = 3, 10, 30 gave 65.5%, 43.6%, 4.4%. Scaling the rewards (×0.01, ×0.001,
-    ///   Huber or MSE) gave 0.6–1.4%, and ×0.01 with δ = 0.01 (the same loss shape) 13.7%:
-    ///   with Adam's fixed step size, the smaller the values the larger the optimizer noise
-    ///   next to the action gaps. Huber δ = 1 on the raw rewards is close to an L1 loss: the
-    ///   smooth part of Q is fitted well and the cliffs slowly.
-    /// - **PER.** Emphasizing large errors hurts for the same reason: α = 1 gave 25.2%, a
-    ///   fixed β = 0.4 gave 38.0% (batch-max normalized 54.5%); uniform replay 85.1% against
-    ///   84.2% with PER at 60k.
-    /// - **ε over 50%.** At 300k steps (64-64, 5 seeds), over 90% gave 89.6%, over 50%
-    ///   92.3% and over 30% 87.5%.
-    /// - **A buffer that holds the whole run.** With 100 000 transitions the evaluation
-    ///   success peaked near 150k–180k steps and then fell (one run from 100% to 10% at
-    ///   300k): once ε is at its floor the speed-limit and wall violations stop being
-    ///   visited, their transitions leave the buffer, and the cliffs are forgotten. On
-    ///   held-out seeds 200–202 (500 greedy episodes each, `kestrel sweep` over
-    ///   `buffer_size` × ε fraction), 300 000 gave 93.2% [91.8, 94.6] against 79.7%
-    ///   [60.0, 91.6] for 100 000 (ε over 50%); ε over 90% gave 87.9% and 83.3%. The
-    ///   seed-0–4 numbers above were measured with the 100 000 buffer.
-    /// - Not better at 300k (5 seeds): 3-step returns 85.2%, Double DQN 91.3%, lr 2.5e-4
-    ///   89.2%, Polyak τ = 0.01 91.6%, batch 128 with 8 gradient steps 90.1%, a 300k
-    ///   buffer 89.0%; 400k steps gave 84.4% (3 seeds: the final policy fluctuates). These
-    ///   comparisons used the 64-64 net.
-    pub fn kinodynamic_small() -> Self {
-        Self {
-            net: QNetConfig {
-                hidden: vec![128, 128],
-                ..QNetConfig::default()
-            },
-            buffer_size: KINODYNAMIC_SMALL_STEPS as usize,
-            train_freq: 64,
-            gradient_steps: 16,
-            target_update: TargetUpdate::Hard { every: 1_000 },
-            exploration: EpsilonSchedule::linear(1.0, 0.05, 0.5),
-            per: Some(PerConfig {
-                beta_steps: KINODYNAMIC_SMALL_STEPS * 16 / 64,
-                ..PerConfig::default()
-            }),
-            ..Self::kinodynamic()
-        }
-    }
-
-    /// docs/papers.md §5 (navigation and tracking): lr 1e-3, γ 0.99, buffer 50k, batch 32, ε 1.0
-    /// → 0.01 (paper). Ours: over 50% of training, 2 × 256 MLP, learning starts 1000,
-    /// target copy every 1000 steps.
-    pub fn tracking() -> Self {
-        Self {
-            lr: 1e-3,
-            batch_size: 32,
-            buffer_size: 50_000,
-            learning_starts: 1_000,
-            target_update: TargetUpdate::Hard { every: 1_000 },
-            exploration: EpsilonSchedule::linear(1.0, 0.01, 0.5),
-            net: QNetConfig {
-                hidden: vec![256, 256],
-                ..QNetConfig::default()
-            },
-            ..Self::default()
-        }
-    }
-
-    /// rl-baselines3-zoo's tuned CartPole-v1 DQN: 256-256 MLP, lr 2.3e-3, batch 64, buffer
-    /// 100k, learning starts 1000, train every 256 steps with 128 gradient steps, target
-    /// copy every 10 steps, ε 1.0 → 0.04 over 16%, Huber, grad clip 10.
-    pub fn cartpole() -> Self {
-        Self {
-            lr: 2.3e-3,
-            batch_size: 64,
-            buffer_size: 100_000,
-            learning_starts: 1_000,
-            train_freq: 256,
-            gradient_steps: 128,
-            target_update: TargetUpdate::Hard { every: 10 },
-            exploration: EpsilonSchedule::linear(1.0, 0.04, 0.16),
-            net: QNetConfig {
-                hidden: vec![256, 256],
-                ..QNetConfig::default()
-            },
-            ..Self::default()
-        }
-    }
-
-    /// Checks every field; the error names the first one out of range.
+    /// Checks every field (kestrel-core's rules, as every learner applies them); the error
+    /// names the first one out of range.
     pub fn validate(&self) -> Result<(), ValueError> {
-        if !(0.0..=1.0).contains(&self.gamma) {
-            return Err(config_err("gamma", &self.gamma, "must be in [0, 1]"));
-        }
-        if !(self.lr > 0.0 && self.lr.is_finite()) {
-            return Err(config_err("lr", &self.lr, "must be positive and finite"));
-        }
-        if self.batch_size == 0 {
-            return Err(config_err("batch_size", &0, "must be at least 1"));
-        }
-        if self.buffer_size == 0 {
-            return Err(config_err("buffer_size", &0, "must be at least 1"));
-        }
-        if self.train_freq == 0 {
-            return Err(config_err("train_freq", &0, "must be at least 1"));
-        }
-        if self.gradient_steps == 0 {
-            return Err(config_err("gradient_steps", &0, "must be at least 1"));
-        }
-        if self.n_step == 0 {
-            return Err(config_err("n_step", &0, "must be at least 1"));
-        }
+        config::unit("gamma", self.gamma)?;
+        config::positive("lr", self.lr)?;
+        config::at_least("batch_size", self.batch_size, 1)?;
+        config::at_least("buffer_size", self.buffer_size, 1)?;
+        config::at_least("train_freq", self.train_freq, 1)?;
+        config::at_least("gradient_steps", self.gradient_steps, 1)?;
+        config::at_least("n_step", self.n_step, 1)?;
         match self.target_update {
             TargetUpdate::Hard { every } | TargetUpdate::Polyak { every, .. } if every == 0 => {
                 return Err(config_err(
@@ -390,42 +215,21 @@ impl DqnConfig {
                     "must be at least 1",
                 ));
             }
-            TargetUpdate::Polyak { tau, .. } if !(tau > 0.0 && tau <= 1.0) => {
-                return Err(config_err("target_update.tau", &tau, "must be in (0, 1]"));
-            }
+            TargetUpdate::Polyak { tau, .. } => config::unit_open("target_update.tau", tau)?,
             _ => {}
         }
-        if let TdLoss::Huber { delta } = self.loss
-            && !(delta > 0.0 && delta.is_finite())
-        {
-            return Err(config_err(
-                "loss.delta",
-                &delta,
-                "must be positive and finite",
-            ));
+        if let TdLoss::Huber { delta } = self.loss {
+            config::positive("loss.delta", delta)?;
         }
-        if let Some(m) = self.max_grad_norm
-            && !(m > 0.0 && m.is_finite())
-        {
-            return Err(config_err(
-                "max_grad_norm",
-                &m,
-                "must be positive and finite",
-            ));
+        if let Some(m) = self.max_grad_norm {
+            config::positive("max_grad_norm", m)?;
         }
         if let Some(p) = &self.per {
             p.validate()?;
         }
-        if self.net.hidden.contains(&0) || self.net.cnn_head_hidden.contains(&0) {
-            return Err(config_err(
-                "net",
-                &self.net,
-                "layer widths must be positive",
-            ));
-        }
-        if self.net.vector_hidden == 0 {
-            return Err(config_err("net.vector_hidden", &0, "must be at least 1"));
-        }
+        config::layer_sizes("net.hidden", &self.net.hidden)?;
+        config::layer_sizes("net.cnn_head_hidden", &self.net.cnn_head_hidden)?;
+        config::at_least("net.vector_hidden", self.net.vector_hidden, 1)?;
         self.exploration.validate()
     }
 }

@@ -92,6 +92,7 @@
 pub mod ddqn;
 pub mod dqn;
 pub mod error;
+pub mod presets;
 pub mod qnet;
 pub mod schedule;
 
