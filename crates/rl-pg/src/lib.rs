@@ -31,8 +31,8 @@
 //! }
 //! let env = Bandit { t: 0, o: Space::uniform_box(1, -1.0, 1.0)?, a: Space::Discrete(2) };
 //! let mut config = PpoConfig::default();
-//! config.n_envs = 2;
-//! config.n_steps = 64;
+//! config.rollout.n_envs = 2;
+//! config.rollout.n_steps = 64;
 //! config.learning_rate = 3e-3;
 //! let opts = TrainOptions { total_steps: 2048, eval_every: 1024, eval_episodes: 2, ..TrainOptions::default() };
 //! let (mut agent, report) = kestrel_pg::train(&config, env.clone(), env, &opts)?;
@@ -78,6 +78,7 @@ pub mod error;
 pub mod gae;
 pub mod policy;
 pub mod ppo;
+pub mod presets;
 pub mod rollout;
 pub mod trainer;
 pub mod trpo;
@@ -89,7 +90,7 @@ pub use policy::{ActorCritic, NetConfig, ObsLayout, ObsNorm, PgAction, PgAgent, 
 pub use ppo::{LrSchedule, PpoConfig};
 pub use rollout::Rollout;
 pub use trainer::{
-    Algorithm, CHECKPOINT_FILE, PgTrainer, checkpoint_n_envs, restore, resume,
+    Algorithm, CHECKPOINT_FILE, PgTrainer, RolloutConfig, checkpoint_n_envs, restore, resume,
     resume_with_callbacks, train, train_vec, train_with_callbacks, trainer,
 };
 pub use trpo::TrpoConfig;

@@ -1,7 +1,8 @@
 //! Proximal Policy Optimization (Schulman, Wolski, Dhariwal, Radford and Klimov 2017),
 //! with the implementation details of Stable-Baselines3's `PPO`.
 //!
-//! Reads top to bottom: config -> networks -> ALGO LOGIC (the clipped surrogate, eq. 7 of
+//! Reads top to bottom: config (`Default` = SB3's; the named presets are in
+//! [`mod@crate::presets`]) -> networks -> ALGO LOGIC (the clipped surrogate, eq. 7 of
 //! the paper; the value loss; the entropy bonus; the combined objective, eq. 9) -> the
 //! training loop. The loop itself (rollouts, evaluation, checkpoints, exact resume) is
 //! shared with TRPO in [`mod@crate::trainer`]; this file supplies PPO's [`Algorithm`] impl:
@@ -14,9 +15,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, ensure};
 use crate::gae::gae;
-use crate::policy::{ActorCritic, NetConfig};
+use crate::policy::ActorCritic;
 use crate::rollout::{Rollout, finite, gather};
-use crate::trainer::Algorithm;
+use crate::trainer::{Algorithm, RolloutConfig};
 
 /// A learning-rate schedule over the training budget.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -30,15 +31,15 @@ pub enum LrSchedule {
 }
 
 /// PPO hyper-parameters. `Default` is SB3's `PPO` ("(SB3)"); values marked "(ours)" are
-/// choices of this crate.
+/// choices of this crate. The named presets (`corridor`, `cartpole`, `pendulum`) are in
+/// [`mod@crate::presets`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
 #[serde(deny_unknown_fields)]
 pub struct PpoConfig {
-    /// Parallel envs (SB3: 1).
-    pub n_envs: usize,
-    /// Steps per env per rollout (SB3: 2048).
-    pub n_steps: usize,
+    /// The settings shared with TRPO: env copies, rollout length, γ, GAE λ, observation
+    /// normalization, networks (all SB3's by default).
+    pub rollout: RolloutConfig,
     /// Minibatch size (SB3: 64).
     pub batch_size: usize,
     /// Passes over each rollout (SB3: 10).
@@ -47,10 +48,6 @@ pub struct PpoConfig {
     pub learning_rate: f32,
     /// Learning-rate schedule (SB3: constant).
     pub lr_schedule: LrSchedule,
-    /// Discount γ (SB3: 0.99).
-    pub gamma: f32,
-    /// GAE λ (SB3: 0.95).
-    pub gae_lambda: f32,
     /// Clip range ε of the surrogate (paper, SB3: 0.2).
     pub clip_range: f32,
     /// Clip range of the value prediction around the old value; `None` = no clipping (SB3).
@@ -66,23 +63,16 @@ pub struct PpoConfig {
     /// Stop the epochs of an update early when the approximate KL exceeds 1.5× this
     /// (SB3: None).
     pub target_kl: Option<f32>,
-    /// Normalize observations with running statistics (SB3 `VecNormalize`; default off).
-    pub normalize_obs: bool,
-    /// Networks (SB3: 64-64 tanh, orthogonal init, log σ = 0).
-    pub net: NetConfig,
 }
 
 impl Default for PpoConfig {
     fn default() -> Self {
         Self {
-            n_envs: 1,
-            n_steps: 2048,
+            rollout: RolloutConfig::default(),
             batch_size: 64,
             n_epochs: 10,
             learning_rate: 3e-4,
             lr_schedule: LrSchedule::Constant,
-            gamma: 0.99,
-            gae_lambda: 0.95,
             clip_range: 0.2,
             clip_range_vf: None,
             normalize_advantage: true,
@@ -90,69 +80,18 @@ impl Default for PpoConfig {
             vf_coef: 0.5,
             max_grad_norm: 0.5,
             target_kl: None,
-            normalize_obs: false,
-            net: NetConfig::default(),
         }
     }
 }
 
 impl PpoConfig {
-    /// docs/papers.md §3 (the depth-camera corridor thesis): batch 128, lr 1e-4, clip 0.1,
-    /// max grad norm 0.5; the rest SB3's.
-    pub fn corridor() -> Self {
-        Self {
-            batch_size: 128,
-            learning_rate: 1e-4,
-            clip_range: 0.1,
-            max_grad_norm: 0.5,
-            ..Self::default()
-        }
-    }
-
-    /// rl-zoo's tuned CartPole-v1 hyper-parameters: 8 envs × 32 steps, batch 256, 20
-    /// epochs, γ 0.98, λ 0.8, lr 1e-3 falling linearly, clip 0.2, no entropy bonus.
-    pub fn cartpole() -> Self {
-        Self {
-            n_envs: 8,
-            n_steps: 32,
-            batch_size: 256,
-            n_epochs: 20,
-            learning_rate: 1e-3,
-            lr_schedule: LrSchedule::Linear,
-            gamma: 0.98,
-            gae_lambda: 0.8,
-            clip_range: 0.2,
-            ent_coef: 0.0,
-            ..Self::default()
-        }
-    }
-
-    /// rl-zoo's tuned Pendulum-v1 hyper-parameters (without gSDE): 4 envs × 1024 steps,
-    /// γ 0.9, λ 0.95, 10 epochs, lr 1e-3, clip 0.2.
-    pub fn pendulum() -> Self {
-        Self {
-            n_envs: 4,
-            n_steps: 1024,
-            gamma: 0.9,
-            gae_lambda: 0.95,
-            n_epochs: 10,
-            learning_rate: 1e-3,
-            clip_range: 0.2,
-            ent_coef: 0.0,
-            ..Self::default()
-        }
-    }
-
     /// Checks every field, naming the first one out of range.
     pub fn validate(&self) -> Result<()> {
-        config::at_least("n_envs", self.n_envs, 1)?;
-        config::at_least("n_steps", self.n_steps, 1)?;
+        self.rollout.validate()?;
+        // kestrel-core's rules, as every learner of every family applies them.
         config::at_least("batch_size", self.batch_size, 1)?;
         config::at_least("n_epochs", self.n_epochs, 1)?;
-        // kestrel-core's rules, as every learner of every family applies them.
         config::positive("learning_rate", self.learning_rate)?;
-        config::unit("gamma", self.gamma)?;
-        config::unit("gae_lambda", self.gae_lambda)?;
         ensure(
             self.clip_range > 0.0 && self.clip_range.is_finite(),
             "clip_range",
@@ -183,12 +122,6 @@ impl PpoConfig {
         if let Some(k) = self.target_kl {
             ensure(k > 0.0, "target_kl", k, "positive")?;
         }
-        ensure(
-            !self.net.hidden.contains(&0),
-            "net.hidden",
-            format!("{:?}", self.net.hidden),
-            "positive widths",
-        )?;
         Ok(())
     }
 }
@@ -280,7 +213,11 @@ pub fn ppo_update(
     rng: &mut impl rand::Rng,
     step: u64,
 ) -> Result<PpoStats> {
-    let g = gae(&rollout.view(), config.gamma, config.gae_lambda)?;
+    let g = gae(
+        &rollout.view(),
+        config.rollout.gamma,
+        config.rollout.gae_lambda,
+    )?;
     let head = model.pi.head;
     let len = rollout.len();
     let mut idx: Vec<usize> = (0..len).collect();
@@ -387,20 +324,8 @@ impl Algorithm for PpoConfig {
         PpoConfig::validate(self)
     }
 
-    fn n_envs(&self) -> usize {
-        self.n_envs
-    }
-
-    fn n_steps(&self) -> usize {
-        self.n_steps
-    }
-
-    fn normalize_obs(&self) -> bool {
-        self.normalize_obs
-    }
-
-    fn net(&self) -> &NetConfig {
-        &self.net
+    fn rollout(&self) -> &RolloutConfig {
+        &self.rollout
     }
 
     fn optimizer(&self, model: &ActorCritic) -> Result<Adam> {

@@ -3,7 +3,9 @@
 //! Both learners alternate the same two phases: collect `n_steps` steps of every env copy
 //! with the current policy, then update from that rollout. Only the update (and which
 //! optimizer it owns) differs; it is the [`Algorithm`] trait, implemented by
-//! [`PpoConfig`](crate::PpoConfig) and [`TrpoConfig`](crate::TrpoConfig).
+//! [`PpoConfig`](crate::PpoConfig) and [`TrpoConfig`](crate::TrpoConfig). The settings
+//! both share (env copies, rollout length, γ, GAE λ, observation normalization, networks)
+//! are one [`RolloutConfig`], the `rollout` field (`[rollout]` table) of each.
 //! [`PgTrainer`] owns everything else: the vector env, the networks, observation
 //! normalization, the generators, evaluation, callbacks, the run directory and checkpoints.
 //!
@@ -49,35 +51,88 @@ use kestrel_core::offpolicy::read_run_checkpoint;
 use kestrel_core::resume::{EpisodeCursor, RngState, RunLog};
 use kestrel_core::vector::VecEnv;
 use kestrel_core::{
-    Callback, Control, Env, EvalRecord, KRng, RunDir, SeedStream, TrainOptions, TrainReport,
+    Callback, Control, Env, EvalRecord, KRng, RunDir, SeedStream, TrainOptions, TrainReport, config,
 };
 use kestrel_nn::{Adam, Checkpoint, Tensor};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::dist::Head;
-use crate::error::{PgError, Result};
+use crate::error::{PgError, Result, ensure};
 use crate::policy::{ActorCritic, NetConfig, ObsLayout, ObsNorm, PgAction, PgAgent};
 use crate::rollout::{Rollout, clone_vec, finite};
 
 /// The checkpoint file inside the run directory's `checkpoint/` folder.
 pub const CHECKPOINT_FILE: &str = "model.safetensors";
 
-/// What distinguishes PPO from TRPO inside the shared loop: the hyper-parameters that the
-/// loop reads, the optimizer, and the update after each rollout.
+/// The settings PPO and TRPO share, with the same meaning and the same SB3 / sb3-contrib
+/// defaults: what the loop reads (env copies, rollout length, observation normalization,
+/// network sizes) and the return estimator of both updates (γ, GAE λ). A `[rollout]` table
+/// in a config file.
+///
+/// The optimizer's learning rate and minibatch size are not here: PPO's drive both
+/// networks and the clipped objective (SB3: 3e-4, 64), TRPO's only the value regression
+/// (sb3-contrib: 1e-3, 128), so each algorithm's config keeps its own.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
+#[serde(deny_unknown_fields)]
+pub struct RolloutConfig {
+    /// Parallel envs (SB3: 1).
+    pub n_envs: usize,
+    /// Steps per env per rollout (SB3: 2048).
+    pub n_steps: usize,
+    /// Discount γ (SB3: 0.99).
+    pub gamma: f32,
+    /// GAE λ (SB3: 0.95).
+    pub gae_lambda: f32,
+    /// Normalize observations with running statistics (SB3 `VecNormalize`; default off).
+    pub normalize_obs: bool,
+    /// Networks (SB3: 64-64 tanh, orthogonal init, log σ = 0).
+    pub net: NetConfig,
+}
+
+impl Default for RolloutConfig {
+    fn default() -> Self {
+        Self {
+            n_envs: 1,
+            n_steps: 2048,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            normalize_obs: false,
+            net: NetConfig::default(),
+        }
+    }
+}
+
+impl RolloutConfig {
+    /// Checks every field, naming the first one out of range by its path in the
+    /// algorithm's config (`rollout.gamma`).
+    pub fn validate(&self) -> Result<()> {
+        // kestrel-core's rules, as every learner of every family applies them.
+        config::at_least("rollout.n_envs", self.n_envs, 1)?;
+        config::at_least("rollout.n_steps", self.n_steps, 1)?;
+        config::unit("rollout.gamma", self.gamma)?;
+        config::unit("rollout.gae_lambda", self.gae_lambda)?;
+        ensure(
+            !self.net.hidden.contains(&0),
+            "rollout.net.hidden",
+            format!("{:?}", self.net.hidden),
+            "positive widths",
+        )?;
+        Ok(())
+    }
+}
+
+/// What distinguishes PPO from TRPO inside the shared loop: the optimizer and the update
+/// after each rollout; the settings the loop reads are the shared [`RolloutConfig`].
 pub trait Algorithm: Clone + Serialize + DeserializeOwned {
     /// `"ppo"` or `"trpo"`: names the learner in logs and checkpoints.
     const NAME: &'static str;
     /// Checks every field.
     fn validate(&self) -> Result<()>;
-    /// Env copies (when the trainer builds the vector env).
-    fn n_envs(&self) -> usize;
-    /// Steps per env copy per rollout.
-    fn n_steps(&self) -> usize;
-    /// Normalize observations with running statistics.
-    fn normalize_obs(&self) -> bool;
-    /// Network sizes.
-    fn net(&self) -> &NetConfig;
+    /// The shared rollout settings (env copies, rollout length, γ, λ, observation
+    /// normalization, networks).
+    fn rollout(&self) -> &RolloutConfig;
     /// The optimizer of a fresh model (PPO: Adam over both networks; TRPO: Adam over the
     /// value network only, the policy moves by natural-gradient steps).
     fn optimizer(&self, model: &ActorCritic) -> Result<Adam>;
@@ -191,7 +246,7 @@ where
     E::Action: PgAction,
     C: Algorithm,
 {
-    /// Sets up a run on `venv` (its length overrides the config's `n_envs`; it is put in
+    /// Sets up a run on `venv` (its length overrides the config's `rollout.n_envs`; it is put in
     /// seeded-episode mode): builds the networks from the env's spaces, resets the envs
     /// and (with `opts.run_dir`) creates the run directory with `config.toml`.
     pub fn new(config: &C, venv: VecEnv<E>, eval_env: E, opts: &TrainOptions) -> Result<Self> {
@@ -203,14 +258,17 @@ where
         let model = ActorCritic::with_layout(
             &layout,
             head,
-            config.net(),
+            &config.rollout().net,
             seeds.seed("policy-init"),
             seeds.seed("value-init"),
         )?;
         let adam = config.optimizer(&model)?;
         let raw_obs = venv.reset(Some(seeds.seed("env")))?;
         let obs_dim = layout.flat_dim();
-        let mut norm = config.normalize_obs().then(|| ObsNorm::new(obs_dim));
+        let mut norm = config
+            .rollout()
+            .normalize_obs
+            .then(|| ObsNorm::new(obs_dim));
         for o in &raw_obs {
             if o.len() != obs_dim {
                 return Err(PgError::Length {
@@ -382,7 +440,7 @@ where
         }
         let pr = 1.0 - self.s.steps as f64 / self.opts.total_steps.max(1) as f64;
         self.config.before_rollout(&mut self.adam, pr)?;
-        let Some(rollout) = self.collect(self.config.n_steps(), cb)? else {
+        let Some(rollout) = self.collect(self.config.rollout().n_steps, cb)? else {
             return Ok(false);
         };
         self.config.update(
@@ -667,7 +725,7 @@ where
 // The entry points: the same family as kestrel-core's off-policy ones
 // ---------------------------------------------------------------------------------------
 
-/// A new run of `config` (PPO or TRPO) on `config.n_envs()` clones of `env`.
+/// A new run of `config` (PPO or TRPO) on `config.rollout().n_envs` clones of `env`.
 pub fn trainer<C, E>(
     config: &C,
     env: E,
@@ -680,10 +738,15 @@ where
     C: Algorithm,
 {
     config.validate()?;
-    PgTrainer::new(config, clone_vec(env, config.n_envs())?, eval_env, opts)
+    PgTrainer::new(
+        config,
+        clone_vec(env, config.rollout().n_envs)?,
+        eval_env,
+        opts,
+    )
 }
 
-/// Trains `config` on `config.n_envs()` clones of `env`, evaluating on `eval_env`.
+/// Trains `config` on `config.rollout().n_envs` clones of `env`, evaluating on `eval_env`.
 pub fn train<C, E>(
     config: &C,
     env: E,
@@ -718,7 +781,7 @@ where
 }
 
 /// [`train_with_callbacks`] on a vector env built by the caller (its length overrides
-/// `config.n_envs()`).
+/// `config.rollout().n_envs`).
 pub fn train_vec<C, E>(
     config: &C,
     venv: VecEnv<E>,

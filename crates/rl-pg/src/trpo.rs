@@ -1,7 +1,8 @@
 //! Trust Region Policy Optimization (Schulman, Levine, Moritz, Jordan and Abbeel 2015),
 //! with the implementation details of sb3-contrib's `TRPO`.
 //!
-//! Reads top to bottom: config -> networks -> ALGO LOGIC (surrogate gradient, the
+//! Reads top to bottom: config (`Default` = sb3-contrib's; the named presets are in
+//! [`mod@crate::presets`]) -> networks -> ALGO LOGIC (surrogate gradient, the
 //! Fisher-vector product from a JVP and a VJP, conjugate gradient, the step scaled to the
 //! trust region, the backtracking line search, the value regression) -> the training loop
 //! (shared with PPO in [`mod@crate::trainer`]; TRPO's [`Algorithm`] impl owns an Adam over the
@@ -20,31 +21,27 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{PgError, Result, ensure};
 use crate::gae::gae;
-use crate::policy::{ActorCritic, NetConfig, Policy};
+use crate::policy::{ActorCritic, Policy};
 use crate::ppo::normalize;
 use crate::rollout::{Rollout, finite, gather};
-use crate::trainer::Algorithm;
+use crate::trainer::{Algorithm, RolloutConfig};
 
 /// TRPO hyper-parameters. `Default` is sb3-contrib's `TRPO` ("(SB3)"); the paper's values
 /// are marked "(paper)".
+/// The named presets (`corridor`, `cartpole`) are in [`mod@crate::presets`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
 #[serde(deny_unknown_fields)]
 pub struct TrpoConfig {
-    /// Parallel envs (SB3: 1).
-    pub n_envs: usize,
-    /// Steps per env per rollout (SB3: 2048).
-    pub n_steps: usize,
+    /// The settings shared with PPO: env copies, rollout length, γ, GAE λ, observation
+    /// normalization, networks (all sb3-contrib's by default).
+    pub rollout: RolloutConfig,
     /// Minibatch size of the value regression (SB3: 128).
     pub batch_size: usize,
     /// Adam learning rate of the value function (SB3: 1e-3).
     pub learning_rate: f32,
     /// Epochs of value regression per rollout (SB3: 10).
     pub n_critic_updates: usize,
-    /// Discount γ (SB3: 0.99).
-    pub gamma: f32,
-    /// GAE λ (SB3: 0.95).
-    pub gae_lambda: f32,
     /// Max mean KL δ of a step (paper, SB3: 0.01).
     pub target_kl: f32,
     /// Conjugate-gradient iterations (SB3: 15; paper: 10).
@@ -57,67 +54,32 @@ pub struct TrpoConfig {
     pub line_search_max_iter: usize,
     /// Normalize advantages over the rollout (SB3: true).
     pub normalize_advantage: bool,
-    /// Normalize observations with running statistics (default off).
-    pub normalize_obs: bool,
-    /// Networks (SB3: 64-64 tanh, orthogonal init, log σ = 0).
-    pub net: NetConfig,
 }
 
 impl Default for TrpoConfig {
     fn default() -> Self {
         Self {
-            n_envs: 1,
-            n_steps: 2048,
+            rollout: RolloutConfig::default(),
             batch_size: 128,
             learning_rate: 1e-3,
             n_critic_updates: 10,
-            gamma: 0.99,
-            gae_lambda: 0.95,
             target_kl: 0.01,
             cg_max_steps: 15,
             cg_damping: 0.1,
             line_search_shrinking_factor: 0.8,
             line_search_max_iter: 10,
             normalize_advantage: true,
-            normalize_obs: false,
-            net: NetConfig::default(),
         }
     }
 }
 
 impl TrpoConfig {
-    /// docs/papers.md §3 (the depth-camera corridor thesis): batch 128, lr 1e-4; the rest SB3's.
-    pub fn corridor() -> Self {
-        Self {
-            batch_size: 128,
-            learning_rate: 1e-4,
-            ..Self::default()
-        }
-    }
-
-    /// Tuned for CartPole-v1 (ours, after rl-zoo): 2 envs × 512 steps, γ 0.99, λ 0.95,
-    /// 20 value epochs.
-    pub fn cartpole() -> Self {
-        Self {
-            n_envs: 2,
-            n_steps: 512,
-            batch_size: 128,
-            n_critic_updates: 20,
-            gamma: 0.99,
-            gae_lambda: 0.95,
-            ..Self::default()
-        }
-    }
-
     /// Checks every field, naming the first one out of range.
     pub fn validate(&self) -> Result<()> {
-        config::at_least("n_envs", self.n_envs, 1)?;
-        config::at_least("n_steps", self.n_steps, 1)?;
-        config::at_least("batch_size", self.batch_size, 1)?;
+        self.rollout.validate()?;
         // kestrel-core's rules, as every learner of every family applies them.
+        config::at_least("batch_size", self.batch_size, 1)?;
         config::positive("learning_rate", self.learning_rate)?;
-        config::unit("gamma", self.gamma)?;
-        config::unit("gae_lambda", self.gae_lambda)?;
         ensure(
             self.target_kl > 0.0 && self.target_kl.is_finite(),
             "target_kl",
@@ -147,12 +109,6 @@ impl TrpoConfig {
             "line_search_max_iter",
             self.line_search_max_iter,
             "positive",
-        )?;
-        ensure(
-            !self.net.hidden.contains(&0),
-            "net.hidden",
-            format!("{:?}", self.net.hidden),
-            "positive widths",
         )?;
         Ok(())
     }
@@ -385,7 +341,11 @@ pub fn trpo_update(
     rng: &mut impl rand::Rng,
     step: u64,
 ) -> Result<TrpoStats> {
-    let g = gae(&rollout.view(), config.gamma, config.gae_lambda)?;
+    let g = gae(
+        &rollout.view(),
+        config.rollout.gamma,
+        config.rollout.gae_lambda,
+    )?;
     let len = rollout.len();
     let all: Vec<usize> = (0..len).collect();
     let obs = rollout.obs_rows(&all)?;
@@ -434,20 +394,8 @@ impl Algorithm for TrpoConfig {
         TrpoConfig::validate(self)
     }
 
-    fn n_envs(&self) -> usize {
-        self.n_envs
-    }
-
-    fn n_steps(&self) -> usize {
-        self.n_steps
-    }
-
-    fn normalize_obs(&self) -> bool {
-        self.normalize_obs
-    }
-
-    fn net(&self) -> &NetConfig {
-        &self.net
+    fn rollout(&self) -> &RolloutConfig {
+        &self.rollout
     }
 
     fn optimizer(&self, model: &ActorCritic) -> Result<Adam> {

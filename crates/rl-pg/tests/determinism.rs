@@ -20,8 +20,8 @@ fn opts(seed: u64) -> TrainOptions {
 #[test]
 fn same_seed_gives_identical_curves() {
     let mut cfg = PpoConfig::pendulum();
-    cfg.n_steps = 128;
-    cfg.normalize_obs = true;
+    cfg.rollout.n_steps = 128;
+    cfg.rollout.normalize_obs = true;
     let run =
         |seed| kestrel_pg::train(&cfg, make_pendulum(), make_pendulum(), &opts(seed)).unwrap();
     let (a1, r1) = run(3);
@@ -39,7 +39,7 @@ fn same_seed_gives_identical_curves() {
     assert_ne!(rets(&r1), rets(&r3));
 
     let mut tc = TrpoConfig::cartpole();
-    tc.n_steps = 256;
+    tc.rollout.n_steps = 256;
     let t = |seed| kestrel_pg::train(&tc, make_cartpole(), make_cartpole(), &opts(seed)).unwrap();
     let (b1, s1) = t(5);
     let (b2, s2) = t(5);
@@ -55,8 +55,8 @@ fn save_and_load_round_trip() {
         ..opts(1)
     };
     let mut cfg = PpoConfig::pendulum();
-    cfg.n_steps = 256;
-    cfg.normalize_obs = true;
+    cfg.rollout.n_steps = 256;
+    cfg.rollout.normalize_obs = true;
     let (mut agent, _) = kestrel_pg::train(&cfg, make_pendulum(), make_pendulum(), &o).unwrap();
     let path = dir.path().join("agent.safetensors");
     agent.save(&path).unwrap();

@@ -354,13 +354,13 @@ fn fisher_vector_product_through_the_cnn_matches_explicit_fisher() {
 
 fn spot_config() -> PpoConfig {
     let mut c = PpoConfig::default();
-    c.n_envs = 4;
-    c.n_steps = 64;
+    c.rollout.n_envs = 4;
+    c.rollout.n_steps = 64;
     c.batch_size = 64;
     c.n_epochs = 4;
     c.learning_rate = 1e-3;
-    c.gamma = 0.5;
-    c.net = NetConfig::default();
+    c.rollout.gamma = 0.5;
+    c.rollout.net = NetConfig::default();
     c
 }
 
@@ -418,8 +418,8 @@ fn ppo_learns_where_the_square_is() {
 #[test]
 fn trpo_runs_and_resumes_on_image_vector_observations() {
     let mut c = TrpoConfig::default();
-    c.n_envs = 2;
-    c.n_steps = 48;
+    c.rollout.n_envs = 2;
+    c.rollout.n_steps = 48;
     c.n_critic_updates = 2;
     let o = spot_opts(288, 3);
     let (a_full, r_full) = kestrel_pg::train(&c, Spot::new(), Spot::new(), &o).unwrap();
@@ -462,7 +462,7 @@ fn trpo_runs_and_resumes_on_image_vector_observations() {
     let fresh = ActorCritic::with_layout(
         &LAYOUT,
         Head::Categorical { n: 2 },
-        &c.net,
+        &c.rollout.net,
         seeds.seed("policy-init"),
         seeds.seed("value-init"),
     )
