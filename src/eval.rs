@@ -58,6 +58,7 @@ pub struct EpisodeResult {
 
 /// The result of `kestrel eval`.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct EvalSummary {
     /// The env.
     pub env: String,

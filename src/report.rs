@@ -86,6 +86,7 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), Error> {
 
 /// Statistics of one metric of one cell over seeds.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub struct CellStat {
     /// Seeds with a value.
     pub n: usize,

@@ -406,7 +406,7 @@ where
         let n = kestrel_pg::checkpoint_n_envs(&ck)?;
         kestrel_pg::PgTrainer::<E, C>::restore(config, &ck, vec_env(n, &make)?, make()?, opts)?
     } else {
-        let venv = vec_env(config.n_envs().max(1), &make)?;
+        let venv = vec_env(config.rollout().n_envs.max(1), &make)?;
         kestrel_pg::PgTrainer::<E, C>::new(config, venv, make()?, opts)?
     };
     t.run(cb)?;

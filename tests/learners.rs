@@ -446,18 +446,18 @@ where
             "{name}: {field}: {e}"
         );
     }
-    assert_unknown_keys_named(name, config, &["net"]);
+    assert_unknown_keys_named(name, config, &["rollout", "net"]);
 }
 
 #[test]
 fn ppo_keeps_the_loop_guarantees() {
     let mut c = PpoConfig::cartpole();
-    c.n_envs = 2;
-    c.n_steps = 32;
+    c.rollout.n_envs = 2;
+    c.rollout.n_steps = 32;
     c.batch_size = 16;
-    c.net.hidden = vec![8];
+    c.rollout.net.hidden = vec![8];
     let mut bad_gamma = c.clone();
-    bad_gamma.gamma = 1.5;
+    bad_gamma.rollout.gamma = 1.5;
     let mut bad_lr = c.clone();
     bad_lr.learning_rate = 0.0;
     rollout_suite(
@@ -471,10 +471,10 @@ fn ppo_keeps_the_loop_guarantees() {
 #[test]
 fn trpo_keeps_the_loop_guarantees() {
     let mut c = TrpoConfig::cartpole();
-    c.n_envs = 2;
-    c.n_steps = 32;
-    c.net.hidden = vec![8];
+    c.rollout.n_envs = 2;
+    c.rollout.n_steps = 32;
+    c.rollout.net.hidden = vec![8];
     let mut bad_gamma = c.clone();
-    bad_gamma.gamma = 1.5;
+    bad_gamma.rollout.gamma = 1.5;
     rollout_suite("trpo", &c, make_cartpole, &[(bad_gamma, "gamma")]);
 }

@@ -104,6 +104,7 @@ fn diff_tables(prefix: &str, a: &toml::Table, b: &toml::Table, out: &mut Vec<Str
 
 /// `metrics.json`: a finished run's evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct RunMetrics {
     /// The study's metrics and figures.
     #[serde(flatten)]

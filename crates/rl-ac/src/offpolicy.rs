@@ -321,9 +321,11 @@ pub(crate) fn load_parts(parts: Vec<Part<'_>>, ck: &Checkpoint) -> Result<(), Ac
     for part in parts {
         match part {
             Part::Params(prefix, net) => {
-                ck.restore_params(&prefix, net).map_err(ck_err(&prefix))?
+                ck.restore_params(&prefix, net).map_err(ck_err(&prefix))?;
             }
-            Part::Adam(prefix, adam) => ck.restore_adam(&prefix, adam).map_err(ck_err(&prefix))?,
+            Part::Adam(prefix, adam) => {
+                ck.restore_adam(&prefix, adam).map_err(ck_err(&prefix))?;
+            }
             Part::Value(key, v) => v.set_text(meta(ck, key)?)?,
         }
     }

@@ -92,6 +92,7 @@ pub enum CheckError {
 
 /// What [`check_env`] did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct CheckReport {
     /// Episodes played to the end.
     pub episodes: usize,

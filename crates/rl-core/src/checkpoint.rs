@@ -37,20 +37,13 @@ use thiserror::Error;
 
 use crate::harness::{EpisodeRecord, HarnessError, atomic_write};
 use crate::resume::ResumeError;
+pub use crate::seed::fnv1a;
 
 /// The format tag of [`RunEnvelope`]s written by this version.
 pub const FORMAT: &str = "kestrel/run/2";
 
 /// The envelope's file name inside `checkpoint/`.
 pub const ENVELOPE_FILE: &str = "run.json";
-
-/// FNV-1a (64 bit): the hash that pairs a checkpoint's parts with its envelope. Not a
-/// cryptographic hash; it detects files of two different checkpoints, and corruption.
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
-}
 
 /// Why a checkpoint cannot be written, read or resumed.
 #[derive(Debug, Error)]
@@ -502,14 +495,6 @@ mod tests {
         ))
         .unwrap();
         ck
-    }
-
-    #[test]
-    fn fnv1a_matches_the_reference_vectors() {
-        // From the FNV reference (http://www.isthe.com/chongo/tech/comp/fnv/).
-        assert_eq!(fnv1a(b""), 0xcbf2_9ce4_8422_2325);
-        assert_eq!(fnv1a(b"a"), 0xaf63_dc4c_8601_ec8c);
-        assert_eq!(fnv1a(b"foobar"), 0x8594_4171_f739_67e8);
     }
 
     #[test]

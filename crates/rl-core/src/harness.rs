@@ -78,6 +78,7 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<(), HarnessError> {
 
 /// One finished training episode.
 #[derive(Debug, Clone, PartialEq, Serialize)]
+#[non_exhaustive]
 pub struct EpisodeRecord {
     /// Total env steps at the end of the episode.
     pub step: u64,
@@ -91,6 +92,27 @@ pub struct EpisodeRecord {
     pub success: Option<bool>,
     /// Seconds since training started.
     pub wall_time: f64,
+}
+
+impl EpisodeRecord {
+    /// A record (for training loops outside this crate; the struct may grow).
+    pub fn new(
+        step: u64,
+        episode: u64,
+        ret: f64,
+        length: u64,
+        success: Option<bool>,
+        wall_time: f64,
+    ) -> Self {
+        Self {
+            step,
+            episode,
+            ret,
+            length,
+            success,
+            wall_time,
+        }
+    }
 }
 
 /// Builds [`EpisodeRecord`]s from a stream of steps.
@@ -161,6 +183,7 @@ impl EpisodeTracker {
 
 /// The result of an evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize)]
+#[non_exhaustive]
 pub struct EvalRecord {
     /// Training steps when the evaluation ran.
     pub step: u64,
@@ -296,6 +319,7 @@ impl Default for TrainOptions {
 
 /// What a training run returns.
 #[derive(Debug, Clone, PartialEq, Serialize)]
+#[non_exhaustive]
 pub struct TrainReport {
     /// Env steps taken.
     pub steps: u64,
@@ -312,6 +336,25 @@ pub struct TrainReport {
 }
 
 impl TrainReport {
+    /// A report (for training loops outside this crate; the struct may grow).
+    pub fn new(
+        steps: u64,
+        episodes: u64,
+        evals: Vec<EvalRecord>,
+        episodes_log: Vec<EpisodeRecord>,
+        wall_time: f64,
+        stopped_early: bool,
+    ) -> Self {
+        Self {
+            steps,
+            episodes,
+            evals,
+            episodes_log,
+            wall_time,
+            stopped_early,
+        }
+    }
+
     /// The last evaluation, if any.
     pub fn last_eval(&self) -> Option<&EvalRecord> {
         self.evals.last()

@@ -77,7 +77,8 @@ pub const fn splitmix64(x: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// FNV-1a, 64-bit: a stable hash of a stream name.
+/// FNV-1a, 64-bit: a stable hash of a stream name, and the hash that pairs a checkpoint's
+/// parts with its envelope ([`crate::checkpoint`]). Not cryptographic.
 pub const fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     let mut i = 0;

@@ -539,14 +539,14 @@ where
                 cursor.record_step(act, vs.rewards[i]);
                 if vs.terminated[i] || vs.truncated[i] {
                     let (ret, length) = cursor.end_episode();
-                    let rec = EpisodeRecord {
-                        step: self.s.steps,
-                        episode: self.s.episodes,
+                    let rec = EpisodeRecord::new(
+                        self.s.steps,
+                        self.s.episodes,
                         ret,
                         length,
-                        success: vs.infos[i].success(),
-                        wall_time: self.wall(),
-                    };
+                        vs.infos[i].success(),
+                        self.wall(),
+                    );
                     self.s.episodes += 1;
                     if let Some(run) = &mut self.run {
                         run.log_episode(&rec)?;
@@ -649,14 +649,14 @@ where
 
     /// What the run has done so far.
     pub fn report(&self) -> TrainReport {
-        TrainReport {
-            steps: self.s.steps,
-            episodes: self.s.episodes,
-            evals: self.s.log.evals(),
-            episodes_log: self.episodes.clone(),
-            wall_time: self.wall(),
-            stopped_early: self.s.stopped,
-        }
+        TrainReport::new(
+            self.s.steps,
+            self.s.episodes,
+            self.s.log.evals(),
+            self.episodes.clone(),
+            self.wall(),
+            self.s.stopped,
+        )
     }
 
     /// The whole run state: one part, [`CHECKPOINT_FILE`] (the agent's weights and
