@@ -88,14 +88,10 @@ pub(crate) fn ck_msg(msg: impl Into<String>) -> AcError {
 /// non-finite error keeps its own variant, whether the loop or the learner found it.
 impl From<TrainError> for AcError {
     fn from(e: TrainError) -> Self {
-        match e {
-            TrainError::Config(c) => Self::Config(c),
-            TrainError::Checkpoint(c) => Self::Checkpoint(c),
-            TrainError::Env(e) => Self::Env(e),
-            TrainError::Harness(h) => Self::Harness(h),
+        kestrel_core::offpolicy::into_crate_error(e, |e| match e {
             TrainError::NonFinite { what, step } => Self::NonFinite { what, step },
             other => Self::Train(other),
-        }
+        })
     }
 }
 

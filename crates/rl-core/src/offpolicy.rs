@@ -85,6 +85,22 @@ pub enum TrainError {
     },
 }
 
+/// Converts a [`TrainError`] into a learner crate's error, keeping each kind in the crate's
+/// own variant (a config error stays a config error, whether the loop or the learner found
+/// it); `other` takes the rest. Every learner crate's `From<TrainError>` is this.
+pub fn into_crate_error<E>(e: TrainError, other: impl FnOnce(TrainError) -> E) -> E
+where
+    E: From<ConfigError> + From<CheckpointError> + From<EnvError> + From<HarnessError>,
+{
+    match e {
+        TrainError::Config(c) => c.into(),
+        TrainError::Checkpoint(c) => c.into(),
+        TrainError::Env(e) => e.into(),
+        TrainError::Harness(h) => h.into(),
+        rest => other(rest),
+    }
+}
+
 /// When an off-policy algorithm learns: the part of its config the loop reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Schedule {

@@ -83,13 +83,7 @@ pub(crate) fn ensure(
 /// error keeps its own variant.
 impl From<TrainError> for PgError {
     fn from(e: TrainError) -> Self {
-        match e {
-            TrainError::Config(c) => Self::Config(c),
-            TrainError::Checkpoint(c) => Self::Checkpoint(c),
-            TrainError::Env(e) => Self::Env(e),
-            TrainError::Harness(h) => Self::Harness(h),
-            other => Self::Train(other),
-        }
+        kestrel_core::offpolicy::into_crate_error(e, Self::Train)
     }
 }
 

@@ -73,12 +73,6 @@ pub(crate) fn config_err(
 /// found it.
 impl From<TrainError> for ValueError {
     fn from(e: TrainError) -> Self {
-        match e {
-            TrainError::Config(c) => Self::Config(c),
-            TrainError::Checkpoint(c) => Self::Checkpoint(c),
-            TrainError::Env(e) => Self::Env(e),
-            TrainError::Harness(h) => Self::Harness(h),
-            other => Self::Train(other),
-        }
+        kestrel_core::offpolicy::into_crate_error(e, Self::Train)
     }
 }
