@@ -33,7 +33,7 @@
 //! is truncated as a failure (`success` false).
 
 use kestrel_core::{EnvError, Info, KRng, SeedStream, Space, Step};
-use kestrel_quad::{AttitudeInterface, InterfaceConfig, QuadState};
+use kestrel_quad::{AttitudeInterface, InterfaceConfig, QuadError, QuadState};
 use kestrel_raycast::{Aabb, Cylinder, Plane, Primitive, RayFan, Scene};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -233,6 +233,7 @@ pub struct Channel {
     steps: usize,
     live: bool,
     collided: bool,
+    diverged: bool,
     obs_space: Space,
     action_space: Space,
 }
@@ -272,6 +273,7 @@ impl Channel {
             steps: 0,
             live: false,
             collided: false,
+            diverged: false,
             obs_space,
             action_space,
             cfg: config,
@@ -411,6 +413,7 @@ impl Channel {
         let g = self.cfg.goal();
         let mut info = Info::new();
         info.insert_flag("collision", self.collided);
+        info.insert_flag("diverged", self.diverged);
         info.insert(
             "progress",
             (self.start - g).norm() - (self.state.position - g).norm(),
@@ -463,6 +466,7 @@ impl Channel {
         self.steps = 0;
         self.live = true;
         self.collided = false;
+        self.diverged = false;
         Ok((self.observe()?, self.info(false)))
     }
 
@@ -543,25 +547,30 @@ impl kestrel_core::Env for Channel {
         let mut hit = None;
         let mut sweep_err = None;
         let mut state = self.state;
-        self.drone
-            .apply_with(&mut state, a, |before, after| {
-                match scene.sweep_sphere(
-                    &Point3::from(before.position),
-                    &Point3::from(after.position),
-                    r,
-                ) {
-                    Ok(None) => true,
-                    Ok(Some(h)) => {
-                        hit = Some(h);
-                        false
-                    }
-                    Err(e) => {
-                        sweep_err = Some(e);
-                        false
-                    }
+        let applied = self.drone.apply_with(&mut state, a, |before, after| {
+            match scene.sweep_sphere(
+                &Point3::from(before.position),
+                &Point3::from(after.position),
+                r,
+            ) {
+                Ok(None) => true,
+                Ok(Some(h)) => {
+                    hit = Some(h);
+                    false
                 }
-            })
-            .map_err(CorridorError::from)?;
+                Err(e) => {
+                    sweep_err = Some(e);
+                    false
+                }
+            }
+        });
+        // A divergence of the simulation (the drone spun past the body-rate bound) is a
+        // crash: the state stays at its last valid value and the episode ends as a collision.
+        let diverged = match applied {
+            Ok(_) => false,
+            Err(QuadError::Diverged { .. }) => true,
+            Err(e) => return Err(CorridorError::from(e).into()),
+        };
         if let Some(e) = sweep_err {
             return Err(CorridorError::from(e).into());
         }
@@ -574,8 +583,9 @@ impl kestrel_core::Env for Channel {
         let goal = hit.is_none() && self.state.position.y >= self.cfg.length;
         let (reward, terminated) = if goal {
             (10.0, true)
-        } else if hit.is_some() {
+        } else if hit.is_some() || diverged {
             self.collided = true;
+            self.diverged = diverged;
             (-2.0, true)
         } else {
             (self.shaping_reward(self.state.velocity.y), false)

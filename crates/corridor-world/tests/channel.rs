@@ -143,3 +143,31 @@ proptest! {
         }
     }
 }
+
+/// A divergence of the simulator under the attitude interface (here forced by a body-rate
+/// bound of 0.5 rad/s, which a full yaw-rate command crosses) ends the episode as a
+/// collision, with the collision reward and `diverged` set; `step` returns no error, so a
+/// training run goes on.
+#[test]
+fn a_diverging_simulation_ends_the_episode_as_a_crash() {
+    let mut cfg = ChannelConfig::default();
+    cfg.interface.sim.max_body_rate = 0.5;
+    let mut env = Channel::new(cfg).unwrap();
+    env.reset(Some(1)).unwrap();
+    let mut last = None;
+    for t in 0..200 {
+        let s = env
+            .step(&vec![0.0, 0.0, 1.0, 0.0])
+            .unwrap_or_else(|e| panic!("step {t}: {e}"));
+        if s.done() {
+            last = Some(s);
+            break;
+        }
+    }
+    let s = last.expect("the episode did not end");
+    assert!(s.terminated);
+    assert_eq!(s.reward, -2.0);
+    assert_eq!(s.info.flag("diverged"), Some(true));
+    assert_eq!(s.info.flag("collision"), Some(true));
+    assert_eq!(s.info.success(), Some(false));
+}

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::dynamics::{CommandPolicy, QuadSim, QuadState, SimConfig};
 use crate::error::QuadError;
 use crate::params::QuadParams;
-use crate::target::{CRASHED, TRACKING_ERROR, normalize_rotor_speeds, rotor_command};
+use crate::target::{CRASHED, DIVERGED, TRACKING_ERROR, normalize_rotor_speeds, rotor_command};
 
 /// Configuration of `quad-hover-crazyflie` (all values ours).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -319,10 +319,16 @@ impl Env for CrazyflieHoverEnv {
             return Err(EnvError::NeedsReset);
         }
         let cmd = rotor_command(action, &self.config.params, self.config.action_policy)?;
-        if let Err(e) = self.sim.step(&mut self.state, &cmd) {
-            self.live = false;
-            return Err(e.into());
-        }
+        // A divergence (body rate past the simulator's bound) is a crash: the state stays at
+        // its last valid value and the episode ends with the crash reward.
+        let diverged = match self.sim.step(&mut self.state, &cmd) {
+            Ok(_) => false,
+            Err(QuadError::Diverged { .. }) => true,
+            Err(e) => {
+                self.live = false;
+                return Err(e.into());
+            }
+        };
         self.steps += 1;
         let applied = normalize_rotor_speeds(&cmd, &self.config.params);
         self.prev_action = applied;
@@ -333,7 +339,7 @@ impl Env for CrazyflieHoverEnv {
         if d >= c.success_radius {
             self.last_far = self.steps;
         }
-        let terminated = self.terminated();
+        let terminated = diverged || self.terminated();
         let reward = if terminated {
             c.crash_reward
         } else {
@@ -357,6 +363,7 @@ impl Env for CrazyflieHoverEnv {
                 !terminated && self.last_far.saturating_add(self.window_steps) <= self.steps;
             info.insert_flag(Info::SUCCESS, success);
             info.insert_flag(CRASHED, terminated);
+            info.insert_flag(DIVERGED, diverged);
         }
         Ok(Step {
             obs: self.observe(),

@@ -32,6 +32,10 @@ pub const TRACKING_RMSE: &str = "tracking_rmse";
 pub const EPISODE_RMSE: &str = "episode_rmse";
 /// Info key (episode end): the episode ended in a crash.
 pub const CRASHED: &str = "crashed";
+/// Info key (episode end): the crash was a divergence of the simulation (the policy spun
+/// the drone past the simulator's body-rate bound, or the state stopped being finite). The
+/// episode ends as any crash does, with the crash reward, and training goes on.
+pub const DIVERGED: &str = "diverged";
 
 /// Configuration of `quad-target`. `Default` is the paper's setting (docs/papers.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -482,15 +486,22 @@ impl Env for QuadTargetEnv {
         let repeat = self.config.action_repeat;
         let mut obs = vec![0.0f32; 12 * repeat];
         let mut crashed = false;
+        let mut diverged = false;
         for k in 0..repeat {
             if !crashed {
-                if let Err(e) = self.sim.step(&mut self.state, &cmd) {
-                    self.live = false;
-                    return Err(e.into());
+                match self.sim.step(&mut self.state, &cmd) {
+                    Ok(_) => {
+                        self.record_distance();
+                        let trig = eq29(&self.state, &mut self.last_obs);
+                        crashed = self.crashed(&trig);
+                    }
+                    // The simulator left the state at its last valid value: a crash.
+                    Err(QuadError::Diverged { .. }) => (crashed, diverged) = (true, true),
+                    Err(e) => {
+                        self.live = false;
+                        return Err(e.into());
+                    }
                 }
-                self.record_distance();
-                let trig = eq29(&self.state, &mut self.last_obs);
-                crashed = self.crashed(&trig);
             }
             obs[12 * k..12 * (k + 1)].copy_from_slice(&self.last_obs);
         }
@@ -509,6 +520,7 @@ impl Env for QuadTargetEnv {
         if crashed || truncated {
             self.live = false;
             self.end_info(&mut info, crashed);
+            info.insert_flag(DIVERGED, diverged);
         }
         Ok(Step {
             obs,
