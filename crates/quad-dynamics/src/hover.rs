@@ -322,7 +322,7 @@ impl Env for CrazyflieHoverEnv {
         // A divergence (body rate past the simulator's bound) is a crash: the state stays at
         // its last valid value and the episode ends with the crash reward.
         let diverged = match self.sim.step(&mut self.state, &cmd) {
-            Ok(_) => false,
+            Ok(()) => false,
             Err(QuadError::Diverged { .. }) => true,
             Err(e) => {
                 self.live = false;

@@ -490,7 +490,7 @@ impl Env for QuadTargetEnv {
         for k in 0..repeat {
             if !crashed {
                 match self.sim.step(&mut self.state, &cmd) {
-                    Ok(_) => {
+                    Ok(()) => {
                         self.record_distance();
                         let trig = eq29(&self.state, &mut self.last_obs);
                         crashed = self.crashed(&trig);
