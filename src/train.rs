@@ -41,18 +41,25 @@ const DQN_PRESETS: Presets<DqnConfig, 6> = [
     ("tracking", DqnConfig::tracking),
     ("cartpole", DqnConfig::cartpole),
 ];
-const DDPG_PRESETS: Presets<ddpg::DdpgConfig, 4> = [
+const DDPG_PRESETS: Presets<ddpg::DdpgConfig, 6> = [
     ("default", ddpg::DdpgConfig::default),
+    ("itd3-paper", ddpg::DdpgConfig::itd3_paper),
+    ("channel", ddpg::DdpgConfig::channel),
     ("fast", ddpg::DdpgConfig::fast),
     ("etgl-paper", ddpg::DdpgConfig::etgl_paper),
     ("tracking-paper", ddpg::DdpgConfig::tracking_paper),
 ];
-const TD3_PRESETS: Presets<td3::Td3Config, 3> = [
+const TD3_PRESETS: Presets<td3::Td3Config, 5> = [
     ("default", td3::Td3Config::default),
+    ("itd3-paper", td3::Td3Config::itd3_paper),
+    ("channel", td3::Td3Config::channel),
     ("fast", td3::Td3Config::fast),
     ("etgl-paper", td3::Td3Config::etgl_paper),
 ];
-const ITD3_PRESETS: Presets<itd3::Itd3Config, 1> = [("default", itd3::Itd3Config::default)];
+const ITD3_PRESETS: Presets<itd3::Itd3Config, 2> = [
+    ("default", itd3::Itd3Config::default),
+    ("channel", itd3::Itd3Config::channel),
+];
 const SD3_PRESETS: Presets<sd3::Sd3Config, 3> = [
     ("default", sd3::Sd3Config::default),
     ("fast", sd3::Sd3Config::fast),
@@ -614,7 +621,7 @@ mod tests {
         assert_eq!(auto_preset("ddqn", "cartpole"), "cartpole");
         assert_eq!(auto_preset("td3", "pendulum"), "fast");
         assert_eq!(auto_preset("dqn", "di-s2"), "kinodynamic-small");
-        assert_eq!(auto_preset("itd3", "channel"), "default");
+        assert_eq!(auto_preset("itd3", "channel"), "channel");
     }
 
     #[test]

@@ -362,6 +362,9 @@ const TUNED: &[(&str, &str, &str)] = &[
     ("corridor-dynamic-shuffled", "ddqn", "corridor"),
     ("corridor-dynamic-shuffled", "ppo", "corridor"),
     ("corridor-dynamic-shuffled", "trpo", "corridor"),
+    ("channel", "itd3", "channel"),
+    ("channel", "td3", "channel"),
+    ("channel", "ddpg", "channel"),
     ("quad-target", "ddpg", "etgl-paper"),
     ("quad-target", "td3", "etgl-paper"),
     ("quad-target", "sd3", "etgl-paper"),
@@ -541,7 +544,7 @@ mod tests {
     fn auto_presets_come_from_paper_cells_then_the_table() {
         assert_eq!(auto_preset("dqn", "di2d-s3"), "kinodynamic-small");
         assert_eq!(auto_preset("dqn", "cartpole"), "cartpole");
-        assert_eq!(auto_preset("td3", "channel"), "default");
+        assert_eq!(auto_preset("td3", "channel"), "channel");
         assert_eq!(auto_preset("sac", "quad-target"), "etgl-paper");
     }
 }

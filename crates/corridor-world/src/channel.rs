@@ -88,7 +88,18 @@ pub struct ChannelConfig {
     pub speed_limit: f64,
     /// Drone, PID and control period (seed quadcopter, 0.1 s).
     pub interface: InterfaceConfig,
+    /// Scale the state for a learner (ours; the paper's state is unscaled, false): the goal
+    /// position relative to the drone divided by the channel length, the velocity by
+    /// [`CHANNEL_VELOCITY_SCALE`]. The rays are normalized either way. Scaling alone does not
+    /// keep an actor off the tanh bounds here: after 6000 steps, I-TD3 and TD3 sat at a
+    /// bound for 91–100% of states with and without it (`tests/saturation.rs`); the actors'
+    /// `action_l2` penalty does.
+    pub normalize_obs: bool,
 }
+
+/// The velocity scale of [`ChannelConfig::normalize_obs`] (m/s, ours: a brisk flight through
+/// the channel).
+pub const CHANNEL_VELOCITY_SCALE: f64 = 5.0;
 
 impl Default for ChannelConfig {
     fn default() -> Self {
@@ -109,6 +120,7 @@ impl Default for ChannelConfig {
             max_steps: 600,
             speed_limit: 0.2,
             interface: InterfaceConfig::default(),
+            normalize_obs: false,
         }
     }
 }
@@ -118,6 +130,16 @@ impl ChannelConfig {
     pub fn with_max_steps(mut self, max_steps: usize) -> Self {
         self.max_steps = max_steps;
         self
+    }
+
+    /// The divisors of the relative goal position and of the velocity in the state (1 and 1
+    /// unless [`ChannelConfig::normalize_obs`]).
+    pub fn obs_scales(&self) -> (f64, f64) {
+        if self.normalize_obs {
+            (self.length, CHANNEL_VELOCITY_SCALE)
+        } else {
+            (1.0, 1.0)
+        }
     }
 
     /// The goal point of the relative-position state: the exit plane's center at start height.
@@ -247,10 +269,11 @@ impl Channel {
         config.validate()?;
         let drone = AttitudeInterface::new(&config.interface)?;
         let fan = RayFan::default();
-        let mut low = vec![-100.0; 3];
-        let mut high = vec![100.0; 3];
-        low.extend([-50.0; 3]);
-        high.extend([50.0; 3]);
+        let (ps, vs) = config.obs_scales();
+        let mut low = vec![-100.0 / ps; 3];
+        let mut high = vec![100.0 / ps; 3];
+        low.extend([-50.0 / vs; 3]);
+        high.extend([50.0 / vs; 3]);
         low.extend([0.0; 16]);
         high.extend([1.0; 16]);
         low.extend([-1.0; 2]);
@@ -393,9 +416,10 @@ impl Channel {
         let mut obs = vec![0.0f32; CHANNEL_OBS_DIM];
         let rel = self.cfg.goal() - self.state.position;
         let v = self.state.velocity;
+        let (ps, vs) = self.cfg.obs_scales();
         for i in 0..3 {
-            obs[i] = rel[i].clamp(-100.0, 100.0) as f32;
-            obs[3 + i] = v[i].clamp(-50.0, 50.0) as f32;
+            obs[i] = (rel[i].clamp(-100.0, 100.0) / ps) as f32;
+            obs[3 + i] = (v[i].clamp(-50.0, 50.0) / vs) as f32;
         }
         let yaw = self.yaw();
         self.fan.cast_into(

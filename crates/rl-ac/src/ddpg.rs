@@ -52,6 +52,11 @@ pub struct DdpgConfig {
     pub final_layer_init: Option<f32>,
     /// Exploration noise (paper: OU θ 0.15, σ 0.2; dt 1e-2 as in OpenAI baselines).
     pub exploration: NoiseConfig,
+    /// Weight λ of an L2 penalty on the actor's actions, `λ · mean(μ(s)²)` added to the actor
+    /// loss (ours; OpenAI baselines' DDPG+HER `action_l2`; paper: 0, none). It keeps the actor
+    /// off the tanh bounds, where its gradient vanishes.
+    #[serde(default)]
+    pub action_l2: f32,
 }
 
 impl Default for DdpgConfig {
@@ -73,6 +78,7 @@ impl Default for DdpgConfig {
             tau: 1e-3,
             final_layer_init: Some(3e-3),
             exploration: NoiseConfig::ou(),
+            action_l2: 0.0,
         }
     }
 }
@@ -96,6 +102,13 @@ impl DdpgConfig {
         {
             return Err(config_err("final_layer_init", b, "must be finite and > 0"));
         }
+        kestrel_core::config::in_range(
+            "action_l2",
+            self.action_l2,
+            0.0,
+            f64::MAX,
+            "must be finite and >= 0",
+        )?;
         self.exploration.validate()
     }
 }
@@ -230,9 +243,13 @@ impl Ddpg {
         let pi = self.actor.forward(&bt.s)?;
         let qpi = self.critic.forward(&bt.s, &pi)?;
         check_finite(&qpi, "DDPG actor Q", step)?;
-        let da = self
+        let mut da = self
             .critic
             .action_grad(&Tensor::full(qpi.shape(), -1.0 / b as f32))?;
+        if self.cfg.action_l2 > 0.0 {
+            // d/dμ of λ · mean(μ²) over the batch and the action elements.
+            da.axpy(2.0 * self.cfg.action_l2 / pi.len() as f32, &pi)?;
+        }
         self.actor.zero_grad();
         self.actor.backward_params(&da)?;
         self.actor_opt.step(&mut self.actor)?;

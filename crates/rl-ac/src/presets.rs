@@ -6,10 +6,25 @@
 use crate::common::NoiseConfig;
 use crate::ddpg::DdpgConfig;
 use crate::etgl::{EtglConfig, NStepMode};
+use crate::itd3::Itd3Config;
 use crate::offpolicy::OffPolicyConfig;
 use crate::sac::SacConfig;
 use crate::sd3::Sd3Config;
 use crate::td3::Td3Config;
+
+/// The action penalty of the `channel` presets (ours; OpenAI baselines' DDPG+HER value).
+pub const CHANNEL_ACTION_L2: f32 = 1.0;
+
+impl Itd3Config {
+    /// docs/papers.md §1 on `channel`: the paper's I-TD3 (the `Default`) with the TD3 part's
+    /// action penalty of [`Td3Config::channel`] (ours).
+    pub fn channel() -> Self {
+        Self {
+            td3: Td3Config::channel(),
+            ..Self::default()
+        }
+    }
+}
 
 // ddpg
 
@@ -25,6 +40,7 @@ impl DdpgConfig {
             tau: 0.005,
             final_layer_init: Some(3e-3),
             exploration: NoiseConfig::Gaussian { sigma: 0.1 },
+            action_l2: 0.0,
         }
     }
 
@@ -46,6 +62,15 @@ impl DdpgConfig {
             critic_weight_decay: 0.0,
             tau: 0.005,
             ..Self::default()
+        }
+    }
+
+    /// docs/papers.md §1 on `channel`: [`DdpgConfig::itd3_paper`] with `action_l2 = 1` (ours;
+    /// see [`Td3Config::channel`]).
+    pub fn channel() -> Self {
+        Self {
+            action_l2: CHANNEL_ACTION_L2,
+            ..Self::itd3_paper()
         }
     }
 
@@ -79,6 +104,19 @@ impl Td3Config {
         let mut c = Self::default();
         c.off.batch_size = 64;
         c
+    }
+
+    /// docs/papers.md §1 on `channel`: [`Td3Config::itd3_paper`] with an action penalty
+    /// `action_l2 = 1` (ours). Without it the actor of I-TD3, TD3 and DDPG sits at the action
+    /// bounds for 91–100% of states after 6000 steps and its evaluations stop changing (issue
+    /// 18; `tests/saturation.rs`); with it, none (seed 0, one 40k-step run per λ: λ 0 froze at
+    /// return 2.76 from step 5k on, λ 0.1 and 1 reached 8.7 and 8.3 with 32- and 57-step
+    /// episodes, no success yet).
+    pub fn channel() -> Self {
+        Self {
+            action_l2: CHANNEL_ACTION_L2,
+            ..Self::itd3_paper()
+        }
     }
 
     /// docs/papers.md §2 (the extra TD3 row): actor lr 1e-4, critic lr 1e-3, batch 64, 400-300.

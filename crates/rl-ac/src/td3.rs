@@ -48,6 +48,11 @@ pub struct Td3Config {
     pub target_noise_clip: f32,
     /// Exploration noise (paper: Gaussian σ = 0.1).
     pub exploration: NoiseConfig,
+    /// Weight λ of an L2 penalty on the actor's actions, `λ · mean(μ(s)²)` added to the actor
+    /// loss (ours; as the `action_l2` of OpenAI baselines' DDPG+HER; paper: 0, none). It keeps
+    /// the actor off the tanh bounds, where its gradient vanishes.
+    #[serde(default)]
+    pub action_l2: f32,
 }
 
 impl Default for Td3Config {
@@ -61,6 +66,7 @@ impl Default for Td3Config {
             target_noise: 0.2,
             target_noise_clip: 0.5,
             exploration: NoiseConfig::Gaussian { sigma: 0.1 },
+            action_l2: 0.0,
         }
     }
 }
@@ -194,7 +200,11 @@ impl Td3 {
             let q = self.critics[0].forward(&bt.s, &pi)?;
             check_finite(&q, "TD3 actor Q", step)?;
             let dq = Tensor::full(q.shape(), -1.0 / b as f32);
-            let da = self.critics[0].action_grad(&dq)?;
+            let mut da = self.critics[0].action_grad(&dq)?;
+            if self.cfg.action_l2 > 0.0 {
+                // d/dμ of λ · mean(μ²) over the batch and the action elements.
+                da.axpy(2.0 * self.cfg.action_l2 / pi.len() as f32, &pi)?;
+            }
             self.actor.zero_grad();
             self.actor.backward_params(&da)?;
             self.actor_opt.step(&mut self.actor)?;
@@ -327,6 +337,13 @@ impl Td3Config {
                 "sigma and clip must be >= 0",
             ));
         }
+        kestrel_core::config::in_range(
+            "action_l2",
+            self.action_l2,
+            0.0,
+            f64::MAX,
+            "must be finite and >= 0",
+        )?;
         self.exploration.validate()
     }
 }
