@@ -12,8 +12,8 @@ use kestrel_core::{Env, TrainOptions};
 use kestrel_corridor::{Channel, ChannelConfig};
 
 /// Observations the actor meets: random-action rollouts from 40 seeded starts.
-fn states(cfg: ChannelConfig) -> Vec<Vec<f32>> {
-    let mut env = Channel::new(cfg).unwrap();
+fn states(cfg: &ChannelConfig) -> Vec<Vec<f32>> {
+    let mut env = Channel::new(*cfg).unwrap();
     let mut out = Vec::new();
     for k in 0..40 {
         let (mut obs, _) = env.reset(Some(1_000 + k)).unwrap();
@@ -67,7 +67,7 @@ where
 
 #[test]
 fn the_channel_presets_keep_the_actors_off_the_bounds() {
-    let s = states(ChannelConfig::default());
+    let s = states(&ChannelConfig::default());
     // The paper's I-TD3, without the penalty: the failure itself, so that the test can fail.
     let mut paper = itd3::Itd3Config::default();
     paper.td3.off.learning_starts = 1_000;
