@@ -62,5 +62,8 @@ fn itd3_learns_a_tiny_channel_and_random_does_not() {
     let env = || Channel::new(tiny()).unwrap();
     let (mut agent, _) = kestrel_ac::train(&c, env(), env(), &opts).unwrap();
     let learned = success_rate(|o, _| agent.predict(o).unwrap());
-    assert!(learned >= 0.25, "greedy success {learned} on 20 held-out starts");
+    assert!(
+        learned >= 0.25,
+        "greedy success {learned} on 20 held-out starts"
+    );
 }
