@@ -532,6 +532,26 @@ pub(crate) fn check_lr(field: &'static str, lr: f32) -> Result<(), AcError> {
     Ok(config::positive(field, lr)?)
 }
 
+/// A checked action-penalty weight λ (`action_l2`): finite and ≥ 0.
+pub(crate) fn check_action_l2(l2: f32) -> Result<(), AcError> {
+    Ok(config::in_range(
+        "action_l2",
+        l2,
+        0.0,
+        f64::MAX,
+        "must be finite and >= 0",
+    )?)
+}
+
+/// Adds the gradient of the action penalty `λ · mean(μ²)` (over the batch and the action
+/// elements) to the actor's loss gradient `da` at the actions `pi`; nothing when λ = 0.
+pub(crate) fn add_action_l2(da: &mut Tensor, pi: &Tensor, l2: f32) -> Result<(), AcError> {
+    if l2 > 0.0 {
+        da.axpy(2.0 * l2 / pi.len() as f32, pi)?;
+    }
+    Ok(())
+}
+
 /// A checked τ in (0, 1].
 pub(crate) fn check_tau(tau: f32) -> Result<(), AcError> {
     Ok(config::unit_open("tau", tau)?)

@@ -280,14 +280,21 @@ pub(crate) trait StateValue {
     fn set_text(&mut self, text: &str) -> Result<(), AcError>;
 }
 
+/// A counter of a learner's state, from its metadata text.
+fn parse_counter<T: std::str::FromStr>(text: &str) -> Result<T, AcError>
+where
+    T::Err: std::fmt::Display,
+{
+    text.parse()
+        .map_err(|e| crate::common::ck_msg(format!("counter {text:?}: {e}")))
+}
+
 impl StateValue for u64 {
     fn to_text(&self) -> Result<String, AcError> {
         Ok(self.to_string())
     }
     fn set_text(&mut self, text: &str) -> Result<(), AcError> {
-        *self = text
-            .parse()
-            .map_err(|e| crate::common::ck_msg(format!("counter {text:?}: {e}")))?;
+        *self = parse_counter(text)?;
         Ok(())
     }
 }
@@ -297,9 +304,7 @@ impl StateValue for usize {
         Ok(self.to_string())
     }
     fn set_text(&mut self, text: &str) -> Result<(), AcError> {
-        *self = text
-            .parse()
-            .map_err(|e| crate::common::ck_msg(format!("counter {text:?}: {e}")))?;
+        *self = parse_counter(text)?;
         Ok(())
     }
 }
@@ -401,7 +406,7 @@ pub(crate) fn meta<'a>(ck: &'a Checkpoint, key: &str) -> Result<&'a str, AcError
 }
 
 pub(crate) fn parse_meta<T: DeserializeOwned>(ck: &Checkpoint, key: &str) -> Result<T, AcError> {
-    Ok(kestrel_core::offpolicy::parse_json(
+    Ok(kestrel_core::checkpoint::parse_json(
         AGENT_FILE,
         key,
         ck.metadata(key),

@@ -20,8 +20,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::{Agent, Policy};
 use crate::common::{
-    AcError, ActionScaler, BatchTensors, Critic, Noise, NoiseConfig, actor_mlp, check_finite,
-    check_lr, check_tau, check_value, clipped_normal, config_err, soft_update,
+    AcError, ActionScaler, BatchTensors, Critic, Noise, NoiseConfig, actor_mlp, add_action_l2,
+    check_action_l2, check_finite, check_lr, check_tau, check_value, clipped_normal, config_err,
+    soft_update,
 };
 use crate::offpolicy::{
     ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Part, Setup,
@@ -201,10 +202,7 @@ impl Td3 {
             check_finite(&q, "TD3 actor Q", step)?;
             let dq = Tensor::full(q.shape(), -1.0 / b as f32);
             let mut da = self.critics[0].action_grad(&dq)?;
-            if self.cfg.action_l2 > 0.0 {
-                // d/dμ of λ · mean(μ²) over the batch and the action elements.
-                da.axpy(2.0 * self.cfg.action_l2 / pi.len() as f32, &pi)?;
-            }
+            add_action_l2(&mut da, &pi, self.cfg.action_l2)?;
             self.actor.zero_grad();
             self.actor.backward_params(&da)?;
             self.actor_opt.step(&mut self.actor)?;
@@ -337,13 +335,7 @@ impl Td3Config {
                 "sigma and clip must be >= 0",
             ));
         }
-        kestrel_core::config::in_range(
-            "action_l2",
-            self.action_l2,
-            0.0,
-            f64::MAX,
-            "must be finite and >= 0",
-        )?;
+        check_action_l2(self.action_l2)?;
         self.exploration.validate()
     }
 }

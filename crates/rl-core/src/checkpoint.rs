@@ -292,11 +292,8 @@ impl RunCheckpoint {
             return Err(CheckpointError::mismatch("seed", env.seed, seed));
         }
         if env.config != config {
-            return Err(CheckpointError::mismatch(
-                "config",
-                config_diff(&env.config, config).0,
-                config_diff(&env.config, config).1,
-            ));
+            let (saved, given) = config_diff(&env.config, config);
+            return Err(CheckpointError::mismatch("config", saved, given));
         }
         if env.observation_space != observation_space {
             return Err(CheckpointError::mismatch(
@@ -464,6 +461,18 @@ pub fn read_episode_log(path: &Path, n: u64) -> Result<Vec<EpisodeRecord>, Check
         ));
     }
     Ok(out)
+}
+
+/// Parses a metadata value of a part as JSON (for algorithms that keep counters and
+/// generator states in their safetensors metadata).
+pub fn parse_json<T: serde::de::DeserializeOwned>(
+    part: &str,
+    key: &str,
+    text: Option<&str>,
+) -> Result<T, CheckpointError> {
+    let text =
+        text.ok_or_else(|| CheckpointError::corrupt(part, format!("missing metadata `{key}`")))?;
+    serde_json::from_str(text).map_err(|e| CheckpointError::corrupt(format!("{part} (`{key}`)"), e))
 }
 
 /// The first differing key of two configs' JSON (whole texts if they do not parse).

@@ -31,7 +31,6 @@
 
 use std::time::Instant;
 
-use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -40,8 +39,8 @@ use crate::config::{ConfigError, at_least};
 use crate::env::Env;
 use crate::error::EnvError;
 use crate::harness::{
-    Callback, Control, EarlyStopping, EpisodeRecord, EvalError, EvalRecord, HarnessError, RunDir,
-    TrainOptions, TrainReport, try_evaluate,
+    Callback, Callbacks, Control, EarlyStopping, EpisodeRecord, EvalError, EvalRecord,
+    HarnessError, RunDir, TrainOptions, TrainReport, try_evaluate,
 };
 use crate::resume::{EpisodeCursor, ExactAction, RunLog};
 use crate::seed::SeedStream;
@@ -456,6 +455,7 @@ where
     /// observation before and after. After an error the run is not usable any more: restore
     /// it from its last checkpoint.
     fn step_once(&mut self, callbacks: &mut [&mut dyn Callback]) -> Result<(), A::Error> {
+        let mut callbacks = Callbacks(callbacks);
         let obs = std::mem::take(&mut self.obs);
         let t = self.s.step + 1;
         let sched = self.schedule;
@@ -503,9 +503,7 @@ where
                 rd.log_episode(&rec).map_err(TrainError::from)?;
                 self.s.episodes_logged += 1;
             }
-            for cb in callbacks.iter_mut() {
-                stop |= cb.on_episode(&rec) == Control::Stop;
-            }
+            stop |= callbacks.on_episode(&rec) == Control::Stop;
             self.episodes.push(rec);
             self.algo.end_episode(success);
             let o = self.reset_env()?;
@@ -522,9 +520,7 @@ where
             }
         }
         self.algo.after_step(t)?;
-        for cb in callbacks.iter_mut() {
-            stop |= cb.on_step(t) == Control::Stop;
-        }
+        stop |= callbacks.on_step(t) == Control::Stop;
         // ---- evaluate
         if self.opts.eval_every > 0 && t.is_multiple_of(self.opts.eval_every) {
             let ev = self.evaluate_now(t)?;
@@ -543,9 +539,7 @@ where
                     self.wall()
                 );
             }
-            for cb in callbacks.iter_mut() {
-                stop |= cb.on_eval(&ev) == Control::Stop;
-            }
+            stop |= callbacks.on_eval(&ev) == Control::Stop;
             if let Some(es) = &mut self.early {
                 stop |= es.on_eval(&ev) == Control::Stop;
             }
@@ -748,16 +742,4 @@ pub fn read_run_checkpoint(opts: &TrainOptions) -> Result<RunCheckpoint, TrainEr
         return Err(CheckpointError::NoRunDir.into());
     };
     Ok(RunCheckpoint::read(dir)?)
-}
-
-/// Parses a metadata value of a part as JSON (for algorithms that keep counters and
-/// generator states in their safetensors metadata).
-pub fn parse_json<T: DeserializeOwned>(
-    part: &str,
-    key: &str,
-    text: Option<&str>,
-) -> Result<T, CheckpointError> {
-    let text =
-        text.ok_or_else(|| CheckpointError::corrupt(part, format!("missing metadata `{key}`")))?;
-    serde_json::from_str(text).map_err(|e| CheckpointError::corrupt(format!("{part} (`{key}`)"), e))
 }

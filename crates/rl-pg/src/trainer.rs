@@ -211,7 +211,7 @@ fn json(v: &impl Serialize) -> Result<String> {
 }
 
 fn parse_meta<T: DeserializeOwned>(ck: &Checkpoint, key: &str) -> Result<T> {
-    Ok(kestrel_core::offpolicy::parse_json(
+    Ok(kestrel_core::checkpoint::parse_json(
         CHECKPOINT_FILE,
         key,
         ck.metadata(key),

@@ -619,7 +619,7 @@ fn json(v: &impl Serialize) -> Result<String, ValueError> {
 }
 
 fn parse_meta<T: serde::de::DeserializeOwned>(ck: &Checkpoint, key: &str) -> Result<T, ValueError> {
-    Ok(kestrel_core::offpolicy::parse_json(
+    Ok(kestrel_core::checkpoint::parse_json(
         AGENT_FILE,
         key,
         ck.metadata(key),
