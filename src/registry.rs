@@ -208,7 +208,7 @@ pub fn envs() -> Vec<EnvEntry> {
             make: |_| Ok(continuous(kestrel_quad::CrazyflieHoverEnv::standard())),
         },
     ];
-    let corridor: [(&'static str, &'static str, bool); 6] = [
+    let corridor: [(&'static str, &'static str, bool); 7] = [
         (
             "corridor-static",
             "thesis corridor, 4 lattice levels, 150x150 depth + state, 6 actions",
@@ -232,6 +232,11 @@ pub fn envs() -> Vec<EnvEntry> {
         (
             "channel",
             "I-TD3 narrow obstacle channel, quadrotor under PID attitude control",
+            false,
+        ),
+        (
+            "channel-progress",
+            "the I-TD3 channel with the baselines' symmetric progress reward",
             false,
         ),
         (

@@ -311,6 +311,65 @@ fn eval_curve(dir: &Path, column: &str) -> Result<Vec<(f64, f64)>, Error> {
     Ok(out)
 }
 
+/// The curve `ec` over training episodes for every cell: `curves/<cell>-<key>.csv`, and
+/// `episodes-<key>.svg`/`.png`. Returns the SVG's name, or `None` if no run logged episodes.
+fn episode_curve(
+    g: &Grouped<'_>,
+    ec: &crate::reproduce::episodes::EpisodeCurve,
+    out: &Path,
+) -> Result<Option<String>, Error> {
+    use crate::reproduce::episodes::{rolling, training_log};
+    let mut curves = Vec::new();
+    for (cell, rs) in &g.cells {
+        let per_seed: Vec<Vec<Option<f64>>> = rs
+            .iter()
+            .map(|r| Ok(rolling(&training_log(&r.dir)?, ec.quantity, ec.window)))
+            .collect::<Result<_, Error>>()?;
+        let len = per_seed.iter().map(Vec::len).min().unwrap_or(0);
+        if len == 0 {
+            continue;
+        }
+        let mut points = Vec::new();
+        let mut c = String::from("episode,mean,std,low,high,seeds\n");
+        for i in 0..len {
+            let v: Vec<f64> = per_seed.iter().filter_map(|s| s[i]).collect();
+            if v.is_empty() {
+                continue;
+            }
+            let (m, sd) = (mean(&v), if v.len() > 1 { std_dev(&v) } else { 0.0 });
+            let (lo, hi) = if ec.quantity == crate::reproduce::episodes::EpisodeQuantity::Success {
+                ((m - sd).max(0.0), (m + sd).min(1.0))
+            } else {
+                (m - sd, m + sd)
+            };
+            // Episodes are counted from 1, as papers do.
+            let _ = writeln!(c, "{},{m},{sd},{lo},{hi},{}", i + 1, v.len());
+            points.push(((i + 1) as f64, m, lo, hi));
+        }
+        write_atomic(
+            &out.join("curves")
+                .join(format!("{}-{}.csv", cell.id, ec.key)),
+            c.as_bytes(),
+        )?;
+        curves.push(Curve {
+            label: cell.label.clone(),
+            points,
+        });
+    }
+    if curves.is_empty() {
+        return Ok(None);
+    }
+    let stem = format!("episodes-{}", ec.key);
+    crate::plot::curves(
+        &out.join(&stem),
+        &format!("{}: {} (mean ± 1 sd over seeds)", g.study, ec.label),
+        "training episode",
+        ec.label,
+        &curves,
+    )?;
+    Ok(Some(format!("{stem}.svg")))
+}
+
 /// Writes the report of the runs under `roots` into `out`.
 pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
     let runs = find_runs(roots)?;
@@ -345,6 +404,14 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
         first.eval_seed
     );
     let mut met = (0, 0);
+    let finished_runs = |cell: &str| {
+        g.cells
+            .iter()
+            .find(|(c, _)| c.id == cell)
+            .map_or(0, |(_, rs)| {
+                rs.iter().filter(|r| r.metrics.is_some()).count()
+            })
+    };
     if let Some(p) = &g.paper {
         let _ = writeln!(tables, "## Against the paper\n");
         let _ = writeln!(
@@ -386,6 +453,13 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
                         };
                         (s.show(unit), unit.format(s.iqm), s.n.to_string(), v)
                     }
+                    // Finished runs without the metric: a first success never reached.
+                    None if finished_runs(c.cell) > 0 => (
+                        "—".into(),
+                        "—".into(),
+                        "0".into(),
+                        "not reached in any finished run",
+                    ),
                     None => ("—".into(), "—".into(), "0".into(), "no runs"),
                 };
             let _ = writeln!(
@@ -499,6 +573,16 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
         Some("curves.svg")
     };
 
+    // Learning curves over training episodes (papers that plot per-episode metrics).
+    let mut episode_figures: Vec<(String, &'static str)> = Vec::new();
+    if let Some(p) = &g.paper {
+        for ec in &p.episode_curves {
+            if let Some(f) = episode_curve(&g, ec, out)? {
+                episode_figures.push((f, ec.label));
+            }
+        }
+    }
+
     // The paper's figures: those of each cell's first finished seed.
     let mut figures: Vec<(String, String)> = Vec::new();
     for (cell, rs) in &g.cells {
@@ -543,6 +627,16 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
             "## Learning curves\n\n![learning curves]({f})\n\n(Also as `curves.png`.)\n"
         );
         let _ = writeln!(md, "Per-cell CSVs are in `curves/`.\n");
+    }
+    if !episode_figures.is_empty() {
+        let _ = writeln!(
+            md,
+            "## Learning curves over training episodes\n\nMean ± 1 sd over seeds, up to the \
+             fewest episodes any seed of the cell reached. Per-cell CSVs are in `curves/`.\n"
+        );
+        for (f, label) in &episode_figures {
+            let _ = writeln!(md, "![{label}]({f})\n");
+        }
     }
     if !figures.is_empty() {
         let _ = writeln!(md, "## Figures\n");

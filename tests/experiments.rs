@@ -395,3 +395,71 @@ fn a_grid_sweep_runs_and_reports() {
     ]);
     assert!(e.contains("unknown config field `nope`"), "{e}");
 }
+
+/// `reproduce itd3` writes the paper's curves over training episodes, and each point is the
+/// rolling-50 success rate recomputed here from the run's own `progress.csv`.
+#[test]
+fn itd3_episode_curves_follow_the_training_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    run(&[
+        "reproduce",
+        "itd3",
+        "--out",
+        out.to_str().unwrap(),
+        "--quick",
+        "--steps",
+        "1500",
+        "--instances",
+        "2",
+        "--seeds",
+        "1",
+        "--cell",
+        "itd3",
+        "--jobs=1",
+    ]);
+    let report = out.join("itd3/report");
+    let md = text(&report.join("report.md"));
+    assert!(md.contains("episodes-success-rolling50.svg"), "{md}");
+    assert!(report.join("figures/itd3-seed1000-flight.svg").is_file());
+    let log = text(&out.join("itd3/itd3/seed-1000/progress.csv"));
+    let success: Vec<f64> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(4).unwrap().parse().unwrap())
+        .collect();
+    let progress: Vec<f64> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
+        .collect();
+    let curve = text(&report.join("curves/itd3-success-rolling50.csv"));
+    let rows: Vec<Vec<f64>> = curve
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), success.len());
+    for (i, r) in rows.iter().enumerate() {
+        let w = &success[(i + 1).saturating_sub(50)..=i];
+        let want = w.iter().sum::<f64>() / w.len() as f64;
+        assert_eq!(r[0], (i + 1) as f64);
+        assert!(
+            (r[1] - want).abs() < 1e-12,
+            "episode {}: {} vs {want}",
+            i + 1,
+            r[1]
+        );
+    }
+    let crow = text(&report.join("curves/itd3-crow-fly-rolling50.csv"));
+    let last: Vec<f64> = crow
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    let tail = &progress[progress.len().saturating_sub(50)..];
+    let want = tail.iter().sum::<f64>() / tail.len() as f64;
+    assert!((last[1] - want).abs() < 1e-9, "{} vs {want}", last[1]);
+}

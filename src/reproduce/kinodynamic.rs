@@ -164,6 +164,7 @@ pub fn paper() -> Paper {
             5 seeds, 5000 benchmark instances. The paper trains 23–30 million episodes per \
             scenario (§V), about 5000 times more.",
         curve: "success_rate",
+        episode_curves: Vec::new(),
         evaluate,
     }
 }

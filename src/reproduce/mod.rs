@@ -30,6 +30,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::Error;
 use crate::policy::Policy;
 
+pub mod episodes;
+pub mod itd3;
 pub mod kinodynamic;
 pub mod run;
 
@@ -280,6 +282,9 @@ pub struct Paper {
     pub full_note: &'static str,
     /// The metric of the learning curves (a column of `eval.csv`).
     pub curve: &'static str,
+    /// Learning curves over training episodes (from `progress.csv`), for papers that plot
+    /// per-episode metrics.
+    pub episode_curves: Vec<episodes::EpisodeCurve>,
     /// Turns a trained policy (or a baseline) into the paper's metrics.
     pub evaluate: fn(&mut EvalContext<'_>) -> Result<Evaluation, Error>,
 }
@@ -306,7 +311,7 @@ impl Paper {
 
 /// Every reproduced paper, in section order.
 pub fn papers() -> Vec<Paper> {
-    vec![kinodynamic::paper()]
+    vec![itd3::paper(), kinodynamic::paper()]
 }
 
 /// The ids of [`papers`].
@@ -362,8 +367,6 @@ const TUNED: &[(&str, &str, &str)] = &[
     ("corridor-dynamic-shuffled", "ddqn", "corridor"),
     ("corridor-dynamic-shuffled", "ppo", "corridor"),
     ("corridor-dynamic-shuffled", "trpo", "corridor"),
-    ("channel", "itd3", "channel"),
-    ("channel", "td3", "channel"),
     ("channel", "ddpg", "channel"),
     ("quad-target", "ddpg", "etgl-paper"),
     ("quad-target", "td3", "etgl-paper"),

@@ -52,6 +52,20 @@ pub enum ChannelPart {
     Cylinder(usize),
 }
 
+/// The per-step reward of `channel` (the terminal +10 and −2 are the same in both).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum ChannelReward {
+    /// I-TD3's asymmetric reward (seed §2.3): `0.5·v_y` backward, −0.05 when stalling at or
+    /// below the speed limit, else `0.1·v_y`.
+    #[default]
+    Shaped,
+    /// The baselines' reward (ours; the paper does not state TD3's and DDPG's): the same
+    /// progress term in both directions, `0.1·v_y`, with no stall penalty. The shaped
+    /// reward's two additions are what the ablation "shaped reward alone" tests.
+    Progress,
+}
+
 /// Settings of `channel`. `Default` follows docs/papers.md §1 (paper values, ours where marked).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
@@ -95,6 +109,11 @@ pub struct ChannelConfig {
     /// bound for 91–100% of states with and without it (`tests/saturation.rs`); the actors'
     /// `action_l2` penalty does.
     pub normalize_obs: bool,
+    /// Angular span of the 16-ray fan, centred on the heading (radians; `2π`, the full
+    /// circle, starting at the heading, by default).
+    pub fan_span: f64,
+    /// The per-step reward (I-TD3's shaped reward by default).
+    pub reward: ChannelReward,
 }
 
 /// The velocity scale of [`ChannelConfig::normalize_obs`] (m/s, ours: a brisk flight through
@@ -121,6 +140,8 @@ impl Default for ChannelConfig {
             speed_limit: 0.2,
             interface: InterfaceConfig::default(),
             normalize_obs: false,
+            fan_span: std::f64::consts::TAU,
+            reward: ChannelReward::Shaped,
         }
     }
 }
@@ -164,6 +185,12 @@ impl ChannelConfig {
         check_positive("box_depth", "in (0, 10]", self.box_depth, 10.0)?;
         check_positive("drone_radius", "in (0, 10]", self.drone_radius, 10.0)?;
         check_positive("speed_limit", "in (0, 100]", self.speed_limit, 100.0)?;
+        check_positive(
+            "fan_span",
+            "in (0, 2π]",
+            self.fan_span,
+            std::f64::consts::TAU,
+        )?;
         if self.rows > 1000 {
             return Err(CorridorError::Config {
                 what: "rows",
@@ -268,7 +295,8 @@ impl Channel {
     pub fn new(config: ChannelConfig) -> Result<Self, CorridorError> {
         config.validate()?;
         let drone = AttitudeInterface::new(&config.interface)?;
-        let fan = RayFan::default();
+        let fan = RayFan::new(16, config.fan_span, 10.0, true)
+            .map_err(|e| CorridorError::Dataset(e.to_string()))?;
         let (ps, vs) = config.obs_scales();
         let mut low = vec![-100.0 / ps; 3];
         let mut high = vec![100.0 / ps; 3];
@@ -324,6 +352,11 @@ impl Channel {
     /// The config.
     pub fn config(&self) -> &ChannelConfig {
         &self.cfg
+    }
+
+    /// The ray fan of the state's 16 distances (relative to the heading).
+    pub fn fan(&self) -> &RayFan {
+        &self.fan
     }
 
     /// The scene of the current episode.
@@ -521,9 +554,12 @@ impl Channel {
             .collect()
     }
 
-    /// The reward of docs/papers.md §1 for a non-terminal step with forward velocity `v_y`.
+    /// The reward of docs/papers.md §1 for a non-terminal step with forward velocity `v_y`
+    /// ([`ChannelConfig::reward`]).
     pub fn shaping_reward(&self, v_y: f64) -> f64 {
-        if v_y < 0.0 {
+        if self.cfg.reward == ChannelReward::Progress {
+            0.1 * v_y
+        } else if v_y < 0.0 {
             0.5 * v_y
         } else if v_y <= self.cfg.speed_limit {
             -0.05

@@ -9,6 +9,7 @@
 //! | `corridor-dynamic` | [`CorridorDynamic`] (`Action = usize`) | moving cubes and squashed cylinders, 3 stacked frames; `corridor-dynamic-shuffled` shuffles the level order |
 //! | `tracking` | [`Tracking`] (`Action = usize`) | docs/papers.md §5: a 60 × 60 m arena, a moving ground target and the simulated detector |
 //! | `channel` | [`Channel`] (`Action = Vec<f32>`) | the I-TD3 obstacle channel (docs/papers.md §1), seed quadcopter under the PID attitude interface |
+//! | `channel-progress` | [`Channel`] (`Action = Vec<f32>`) | `channel` with the baselines' symmetric progress reward ([`ChannelReward::Progress`]) |
 //!
 //! Observations are flat `Vec<f32>` laid out as the env's `Space::Tuple` declares: the depth
 //! frame first, then the vector part (see [`corridor`]). The drone is a sphere; each agent step
@@ -51,7 +52,9 @@ pub mod scripted;
 pub mod tracking;
 pub mod viz;
 
-pub use channel::{CHANNEL_OBS_DIM, Channel, ChannelConfig, ChannelPart, ChannelRow};
+pub use channel::{
+    CHANNEL_OBS_DIM, Channel, ChannelConfig, ChannelPart, ChannelReward, ChannelRow,
+};
 pub use corridor::{
     CorridorConfig, CorridorRewards, CorridorStatic, CorridorStaticContinuous, DISCRETE_ACTIONS,
     HOVER,
@@ -69,7 +72,8 @@ pub const DISCRETE_ENV_NAMES: [&str; 3] = [
 ];
 
 /// Names of the envs this crate provides with continuous actions (for a CLI registry).
-pub const CONTINUOUS_ENV_NAMES: [&str; 2] = ["corridor-static-continuous", "channel"];
+pub const CONTINUOUS_ENV_NAMES: [&str; 3] =
+    ["corridor-static-continuous", "channel", "channel-progress"];
 
 /// The discrete-action env called `name` with its paper config, boxed.
 pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
@@ -85,11 +89,25 @@ pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
     }
 }
 
+/// The registered channel env called `name` (`channel` or `channel-progress`), unboxed, for
+/// evaluations that look at its scene and state.
+pub fn make_channel(name: &str) -> Option<Channel> {
+    let cfg = match name {
+        "channel" => ChannelConfig::default(),
+        "channel-progress" => ChannelConfig {
+            reward: ChannelReward::Progress,
+            ..ChannelConfig::default()
+        },
+        _ => return None,
+    };
+    Some(Channel::new(cfg).expect("the registered configs are valid"))
+}
+
 /// The continuous-action env called `name` with its paper config, boxed.
 pub fn make_continuous_env(name: &str) -> Option<kestrel_core::DynContinuousEnv> {
     match name {
         "corridor-static-continuous" => Some(Box::new(CorridorStaticContinuous::paper())),
-        "channel" => Some(Box::new(Channel::paper())),
+        "channel" | "channel-progress" => make_channel(name).map(|c| Box::new(c) as _),
         _ => None,
     }
 }

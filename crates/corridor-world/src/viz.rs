@@ -18,6 +18,41 @@ pub fn top_down_svg(
     trajectory: &[Vector3<f64>],
     px_per_m: f64,
 ) -> String {
+    top_down_svg_overlays(
+        scene,
+        lo,
+        hi,
+        &[Overlay {
+            points: trajectory,
+            color: "#1565c0",
+            width: 2.0,
+            ends: true,
+        }],
+        px_per_m,
+    )
+}
+
+/// A polyline drawn over a top-down view: a trajectory, or a ray as two points.
+#[derive(Debug, Clone, Copy)]
+pub struct Overlay<'a> {
+    /// World positions (`z` is ignored).
+    pub points: &'a [Vector3<f64>],
+    /// An SVG colour (`#1565c0`).
+    pub color: &'a str,
+    /// Stroke width in pixels.
+    pub width: f64,
+    /// Draw a green start dot and a red end dot.
+    pub ends: bool,
+}
+
+/// [`top_down_svg`] with any number of [`Overlay`]s, drawn in order over the scene.
+pub fn top_down_svg_overlays(
+    scene: &Scene,
+    lo: [f64; 2],
+    hi: [f64; 2],
+    overlays: &[Overlay<'_>],
+    px_per_m: f64,
+) -> String {
     let s = if px_per_m.is_finite() && px_per_m > 0.0 {
         px_per_m
     } else {
@@ -108,28 +143,36 @@ pub fn top_down_svg(
             Primitive::Plane(_) => {}
         }
     }
-    if let (Some(first), Some(last)) = (trajectory.first(), trajectory.last()) {
-        let pts: Vec<String> = trajectory
+    for o in overlays {
+        let (Some(first), Some(last)) = (o.points.first(), o.points.last()) else {
+            continue;
+        };
+        let pts: Vec<String> = o
+            .points
             .iter()
             .map(|p| format!("{:.2},{:.2}", px(p.x), py(p.y)))
             .collect();
         let _ = writeln!(
             out,
-            r##"<polyline points="{}" fill="none" stroke="#1565c0" stroke-width="2"/>"##,
-            pts.join(" ")
+            r#"<polyline points="{}" fill="none" stroke="{}" stroke-width="{:.2}"/>"#,
+            pts.join(" "),
+            o.color,
+            o.width
         );
-        let _ = writeln!(
-            out,
-            r##"<circle cx="{:.2}" cy="{:.2}" r="4" fill="#2e7d32"/>"##,
-            px(first.x),
-            py(first.y)
-        );
-        let _ = writeln!(
-            out,
-            r##"<circle cx="{:.2}" cy="{:.2}" r="4" fill="#c62828"/>"##,
-            px(last.x),
-            py(last.y)
-        );
+        if o.ends {
+            let _ = writeln!(
+                out,
+                r##"<circle cx="{:.2}" cy="{:.2}" r="4" fill="#2e7d32"/>"##,
+                px(first.x),
+                py(first.y)
+            );
+            let _ = writeln!(
+                out,
+                r##"<circle cx="{:.2}" cy="{:.2}" r="4" fill="#c62828"/>"##,
+                px(last.x),
+                py(last.y)
+            );
+        }
     }
     out.push_str("</svg>\n");
     out

@@ -1,7 +1,7 @@
 //! channel (docs/papers.md §1): env contract, layout properties, reward cases.
 
 use kestrel_core::{Env, EnvError, check_env};
-use kestrel_corridor::{Channel, ChannelConfig, ChannelRow};
+use kestrel_corridor::{Channel, ChannelConfig, ChannelReward, ChannelRow};
 use nalgebra::Point3;
 use proptest::prelude::*;
 
@@ -23,6 +23,28 @@ fn shaping_reward_cases_in_order() {
     assert_eq!(env.shaping_reward(0.2), -0.05);
     assert!((env.shaping_reward(1.0) - 0.1).abs() < 1e-15);
     assert!((env.shaping_reward(0.3) - 0.03).abs() < 1e-15);
+}
+
+/// The baselines' reward (`channel-progress`) is the progress term in both directions,
+/// with no stall penalty; the terminal rewards are the same.
+#[test]
+fn progress_reward_is_symmetric() {
+    let mut c = ChannelConfig::default();
+    c.reward = ChannelReward::Progress;
+    let env = Channel::new(c).unwrap();
+    for v in [-1.0, -0.1, 0.0, 0.1, 0.2, 1.0, 3.0] {
+        assert_eq!(env.shaping_reward(v), 0.1 * v, "v_y = {v}");
+    }
+    let reg = kestrel_corridor::make_channel("channel-progress").unwrap();
+    assert_eq!(reg.config().reward, ChannelReward::Progress);
+    assert_eq!(
+        kestrel_corridor::make_channel("channel")
+            .unwrap()
+            .config()
+            .reward,
+        ChannelReward::Shaped
+    );
+    assert!(kestrel_corridor::make_channel("corridor-static").is_none());
 }
 
 fn row(y: f64, gap_x: f64, boxes: [bool; 2]) -> ChannelRow {
@@ -104,6 +126,12 @@ fn malformed_actions_and_configs() {
     let mut c = ChannelConfig::default();
     c.drone_radius = f64::NAN;
     assert!(Channel::new(c).is_err());
+    for span in [0.0, -1.0, 7.0, f64::NAN] {
+        let mut c = ChannelConfig::default();
+        c.fan_span = span;
+        let e = Channel::new(c).unwrap_err().to_string();
+        assert!(e.contains("fan_span"), "{e}");
+    }
 }
 
 proptest! {

@@ -432,8 +432,9 @@ pub fn read_episode_log(path: &Path, n: u64) -> Result<Vec<EpisodeRecord>, Check
     let mut out = Vec::with_capacity(n as usize);
     for (i, line) in text.lines().enumerate().skip(1).take(n as usize) {
         let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 6 {
-            return Err(bad(i + 1, "expected 6 fields"));
+        // Six fields before the `progress` column was added, seven since.
+        if f.len() != 6 && f.len() != 7 {
+            return Err(bad(i + 1, "expected 6 or 7 fields"));
         }
         let num = |k: usize| {
             f[k].parse::<u64>()
@@ -452,6 +453,10 @@ pub fn read_episode_log(path: &Path, n: u64) -> Result<Vec<EpisodeRecord>, Check
                 _ => return Err(bad(i + 1, "success is not 0, 1 or empty")),
             },
             wall_time: flt(5)?,
+            progress: match f.get(6) {
+                None | Some(&"") => None,
+                Some(_) => Some(flt(6)?),
+            },
         });
     }
     if out.len() as u64 != n {

@@ -16,6 +16,11 @@ impl Info {
     /// The key under which an episode's success flag is reported.
     pub const SUCCESS: &'static str = "success";
 
+    /// The key under which an env reports how far toward its goal the agent has got (for
+    /// example metres of crow-fly distance); training logs it per episode
+    /// ([`crate::harness::EpisodeRecord::progress`]).
+    pub const PROGRESS: &'static str = "progress";
+
     /// An empty info.
     pub const fn new() -> Self {
         Self {

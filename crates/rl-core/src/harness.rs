@@ -92,6 +92,9 @@ pub struct EpisodeRecord {
     pub success: Option<bool>,
     /// Seconds since training started.
     pub wall_time: f64,
+    /// The env's `progress` at the episode's end ([`Info::PROGRESS`]), if it reports one:
+    /// how far toward its goal the agent got (`channel`: metres of crow-fly distance).
+    pub progress: Option<f64>,
 }
 
 impl EpisodeRecord {
@@ -111,7 +114,14 @@ impl EpisodeRecord {
             length,
             success,
             wall_time,
+            progress: None,
         }
+    }
+
+    /// The record with [`EpisodeRecord::progress`] set.
+    pub fn with_progress(mut self, progress: Option<f64>) -> Self {
+        self.progress = progress;
+        self
     }
 }
 
@@ -163,6 +173,7 @@ impl EpisodeTracker {
             length: self.length,
             success: info.success(),
             wall_time: self.start.elapsed().as_secs_f64(),
+            progress: info.get(Info::PROGRESS),
         };
         self.episodes += 1;
         self.ret = 0.0;
@@ -584,13 +595,14 @@ pub struct RunDir {
 }
 
 /// Header of `progress.csv`.
-pub const PROGRESS_HEADER: [&str; 6] = [
+pub const PROGRESS_HEADER: [&str; 7] = [
     "step",
     "episode",
     "return",
     "length",
     "success",
     "wall_time",
+    "progress",
 ];
 /// Header of `eval.csv`.
 pub const EVAL_HEADER: [&str; 5] = [
@@ -666,6 +678,7 @@ impl RunDir {
             r.length.to_string(),
             opt_bool(r.success),
             format!("{:.3}", r.wall_time),
+            r.progress.map_or_else(String::new, |p| format!("{p}")),
         ])
     }
 

@@ -36,7 +36,7 @@ use thiserror::Error;
 
 use crate::checkpoint::{CheckpointError, RunCheckpoint, RunEnvelope, read_episode_log};
 use crate::config::{ConfigError, at_least};
-use crate::env::Env;
+use crate::env::{Env, Info};
 use crate::error::EnvError;
 use crate::harness::{
     Callback, Callbacks, Control, EarlyStopping, EpisodeRecord, EvalError, EvalRecord,
@@ -489,6 +489,7 @@ where
         let mut stop = false;
         self.obs = if st.done() {
             let success = st.info.success();
+            let progress = st.info.get(Info::PROGRESS);
             let episode = self.s.cursor.episode();
             let (ret, length) = self.s.cursor.end_episode();
             let rec = EpisodeRecord {
@@ -498,6 +499,7 @@ where
                 length,
                 success,
                 wall_time: self.wall(),
+                progress,
             };
             if let Some(rd) = &mut self.run {
                 rd.log_episode(&rec).map_err(TrainError::from)?;

@@ -375,6 +375,8 @@ struct EpisodeRow {
     length: u64,
     success: Option<bool>,
     wall_time: u64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    progress: Option<u64>,
 }
 
 /// The evaluations and finished training episodes of a run, stored exactly (floats as
@@ -412,6 +414,7 @@ impl RunLog {
             length: r.length,
             success: r.success,
             wall_time: r.wall_time.to_bits(),
+            progress: r.progress.map(f64::to_bits),
         });
     }
 
@@ -441,6 +444,7 @@ impl RunLog {
                 length: e.length,
                 success: e.success,
                 wall_time: f64::from_bits(e.wall_time),
+                progress: e.progress.map(f64::from_bits),
             })
             .collect()
     }
@@ -636,6 +640,7 @@ mod tests {
             length: 5,
             success: Some(false),
             wall_time: 0.123,
+            progress: Some(-0.5),
         });
         let back: RunLog = serde_json::from_str(&serde_json::to_string(&log).unwrap()).unwrap();
         assert_eq!(back, log);

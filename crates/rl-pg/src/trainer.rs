@@ -546,7 +546,8 @@ where
                         length,
                         vs.infos[i].success(),
                         self.wall(),
-                    );
+                    )
+                    .with_progress(vs.infos[i].get(kestrel_core::Info::PROGRESS));
                     self.s.episodes += 1;
                     if let Some(run) = &mut self.run {
                         run.log_episode(&rec)?;
