@@ -8,6 +8,7 @@
 //! | `corridor-static-continuous` | [`CorridorStaticContinuous`] (`Action = Vec<f32>`) | the same, `v ∈ [-1, 1]³` m/s |
 //! | `corridor-dynamic` | [`CorridorDynamic`] (`Action = usize`) | moving cubes and squashed cylinders, 3 stacked frames; `corridor-dynamic-shuffled` shuffles the level order |
 //! | `tracking` | [`Tracking`] (`Action = usize`) | docs/papers.md §5: a 60 × 60 m arena, a moving ground target and the simulated detector |
+//! | `tracking-continuous` | [`TrackingContinuous`] (`Action = Vec<f32>`) | the same, `[forward speed, yaw rate] ∈ [-1, 1]²` for DDPG and SAC |
 //! | `channel` | [`Channel`] (`Action = Vec<f32>`) | the I-TD3 obstacle channel (docs/papers.md §1), seed quadcopter under the PID attitude interface |
 //!
 //! Observations are flat `Vec<f32>` laid out as the env's `Space::Tuple` declares: the depth
@@ -59,7 +60,7 @@ pub use corridor::{
 pub use dynamic::{CorridorDynamic, DynamicConfig, MovingObstacle, MovingShape};
 pub use error::CorridorError;
 pub use kinematics::{FirstOrderVelocity, KinematicState};
-pub use tracking::{Detector, DetectorStats, Tracking};
+pub use tracking::{Detector, DetectorStats, Tracking, TrackingContinuous};
 
 /// Names of the envs this crate provides with discrete actions (for a CLI registry).
 pub const DISCRETE_ENV_NAMES: [&str; 3] = [
@@ -69,7 +70,11 @@ pub const DISCRETE_ENV_NAMES: [&str; 3] = [
 ];
 
 /// Names of the envs this crate provides with continuous actions (for a CLI registry).
-pub const CONTINUOUS_ENV_NAMES: [&str; 2] = ["corridor-static-continuous", "channel"];
+pub const CONTINUOUS_ENV_NAMES: [&str; 3] = [
+    "corridor-static-continuous",
+    "channel",
+    "tracking-continuous",
+];
 
 /// The discrete-action env called `name` with its paper config, boxed.
 pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
@@ -90,6 +95,7 @@ pub fn make_continuous_env(name: &str) -> Option<kestrel_core::DynContinuousEnv>
     match name {
         "corridor-static-continuous" => Some(Box::new(CorridorStaticContinuous::paper())),
         "channel" => Some(Box::new(Channel::paper())),
+        "tracking-continuous" => Some(Box::new(TrackingContinuous::paper())),
         _ => None,
     }
 }

@@ -10,9 +10,18 @@
 //!
 //! ## Drone
 //!
-//! Flies at a fixed altitude of 3 m as a unicycle: `0` forward (1.5 m/s along the heading),
-//! `1` turn left, `2` turn right (45°/s, in place), `3` hover. Agent step 0.5 s, swept against
-//! the obstacles in 5 segments with a 0.3 m sphere.
+//! Flies at a fixed altitude of 3 m as a unicycle with forward speed `v` and yaw rate `ω`:
+//! `ψ += ω Δt`, `p += v (cos ψ, sin ψ) Δt`, agent step `Δt` = [`AGENT_DT`] = 0.5 s, the move swept
+//! exactly against the obstacles with a 0.3 m sphere.
+//!
+//! - [`Tracking`] (discrete): `0` forward (`v` = [`FORWARD_SPEED`] = 1.5 m/s), `1` turn left,
+//!   `2` turn right (`ω = ±`[`TURN_RATE`] = 45°/s, in place), `3` hover.
+//! - [`TrackingContinuous`] (`tracking-continuous`, for DDPG and SAC): `a ∈ [-1, 1]²` mapped
+//!   affinely onto the same limits, `v = FORWARD_SPEED · (a₀ + 1) / 2 ∈ [0, 1.5]` m/s (`a₀ = -1`
+//!   hovers, `a₀ = 1` is the discrete forward) and `ω = TURN_RATE · a₁ ∈ [-45, 45]`°/s (`a₁ = ±1`
+//!   are the discrete turns). Flying and turning at once follows the arc in 5 straight segments
+//!   (`ψ` advanced before each); a pure move or pure turn is one segment, as in the discrete env.
+//!   Everything else (world, detector, observation, reward, success) is the same code.
 //!
 //! ## Detector
 //!
@@ -36,6 +45,11 @@
 //! detected at a true distance within 3–8 m (the holding bonus), `−100` on a collision
 //! (terminal). The episode is truncated after 60 s (120 steps); success is no collision and the
 //! target held (detected within 3–8 m) on at least half of the steps (ours).
+//!
+//! ## Info
+//!
+//! `collision`, `distance` (true ground distance to the target), `detected`, `held_steps`,
+//! `path_length` (metres flown this episode) and `success`.
 
 use kestrel_core::{BoxSpace, EnvError, Info, KRng, SeedStream, Space, Step};
 use kestrel_raycast::{Aabb, Cylinder, Plane, Primitive, Ray, RayFan, Scene};
@@ -44,6 +58,19 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
 use crate::error::CorridorError;
+
+/// Agent step Δt (s).
+pub const AGENT_DT: f64 = 0.5;
+/// Forward speed of the discrete action `0` and of the continuous `a₀ = 1` (m/s).
+pub const FORWARD_SPEED: f64 = 1.5;
+/// Yaw rate of the discrete turns and of the continuous `a₁ = ±1` (rad/s, 45°/s).
+pub const TURN_RATE: f64 = std::f64::consts::FRAC_PI_4;
+/// Steps of an episode that is not cut short by a collision (60 s).
+pub const EPISODE_STEPS: usize = 120;
+/// Length of the observation vector.
+pub const TRACKING_OBS_DIM: usize = 17;
+/// Straight segments an arc (flying and turning at once) is cut into.
+const ARC_SEGMENTS: usize = 5;
 
 /// An image-space box `[u0, v0, u1, v1]` (pixels, `u0 < u1`, `v0 < v1`).
 pub type PixelBox = [f64; 4];
@@ -206,6 +233,7 @@ pub struct Tracking {
     target_speed: f64,
     steps: usize,
     held: usize,
+    path_length: f64,
     live: bool,
     collided: bool,
     stats: DetectorStats,
@@ -216,11 +244,11 @@ pub struct Tracking {
 
 const HALF: f64 = 30.0;
 const ALT: f64 = 3.0;
-const DT: f64 = 0.5;
-const MAX_STEPS: usize = 120;
+const DT: f64 = AGENT_DT;
+const MAX_STEPS: usize = EPISODE_STEPS;
 const RADIUS: f64 = 0.3;
-const SPEED: f64 = 1.5;
-const TURN: f64 = std::f64::consts::FRAC_PI_4;
+const SPEED: f64 = FORWARD_SPEED;
+const TURN: f64 = TURN_RATE;
 const TARGET_HALF: [f64; 3] = [0.5, 0.5, 0.85];
 
 impl Tracking {
@@ -262,6 +290,7 @@ impl Tracking {
             target_speed: 1.0,
             steps: 0,
             held: 0,
+            path_length: 0.0,
             live: false,
             collided: false,
             stats: DetectorStats::default(),
@@ -299,6 +328,11 @@ impl Tracking {
     /// True target position (center of its box).
     pub fn target(&self) -> Vector3<f64> {
         self.target
+    }
+
+    /// Metres flown since the last reset.
+    pub fn path_length(&self) -> f64 {
+        self.path_length
     }
 
     /// The last detection: image box and estimated ground position.
@@ -466,6 +500,7 @@ impl Tracking {
         self.yaw = 0.0;
         self.steps = 0;
         self.held = 0;
+        self.path_length = 0.0;
         self.live = true;
         self.collided = false;
         self.detect()?;
@@ -478,31 +513,59 @@ impl Tracking {
         info.insert("distance", self.ground_distance());
         info.insert_flag("detected", self.detection.is_some());
         info.insert("held_steps", self.held as f64);
+        info.insert("path_length", self.path_length);
         info.insert_flag(Info::SUCCESS, success);
         info
     }
 
-    fn do_step(&mut self, action: usize) -> Result<Step<Vec<f32>>, CorridorError> {
-        let d_prev = self.ground_distance();
-        let (speed, rate) = match action {
+    /// Moves the drone for one agent step with forward speed `speed` (m/s) and yaw rate `rate`
+    /// (rad/s): one straight segment unless both are non-zero, then [`ARC_SEGMENTS`], each
+    /// turning first and then swept against the scene. A hit stops the drone where it touched.
+    fn fly(&mut self, speed: f64, rate: f64) -> Result<(), CorridorError> {
+        let segments = if speed != 0.0 && rate != 0.0 {
+            ARC_SEGMENTS
+        } else {
+            1
+        };
+        let h = DT / segments as f64;
+        for _ in 0..segments {
+            self.yaw = (self.yaw + rate * h).rem_euclid(std::f64::consts::TAU);
+            self.vel = Vector3::new(self.yaw.cos(), self.yaw.sin(), 0.0) * speed;
+            let start = self.pos;
+            let end = self.pos + self.vel * h;
+            if let Some(hit) =
+                self.scene
+                    .sweep_sphere(&Point3::from(self.pos), &Point3::from(end), RADIUS)?
+            {
+                self.pos = hit.center.coords;
+                self.vel = Vector3::zeros();
+                self.collided = true;
+            } else {
+                self.pos = end;
+            }
+            self.path_length += (self.pos - start).norm();
+            if self.collided {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    /// The discrete action's (speed, yaw rate).
+    fn discrete_command(action: usize) -> (f64, f64) {
+        match action {
             0 => (SPEED, 0.0),
             1 => (0.0, TURN),
             2 => (0.0, -TURN),
             _ => (0.0, 0.0),
-        };
-        self.yaw = (self.yaw + rate * DT).rem_euclid(std::f64::consts::TAU);
-        self.vel = Vector3::new(self.yaw.cos(), self.yaw.sin(), 0.0) * speed;
-        let end = self.pos + self.vel * DT;
-        if let Some(hit) =
-            self.scene
-                .sweep_sphere(&Point3::from(self.pos), &Point3::from(end), RADIUS)?
-        {
-            self.pos = hit.center.coords;
-            self.vel = Vector3::zeros();
-            self.collided = true;
-        } else {
-            self.pos = end;
         }
+    }
+
+    /// One agent step with forward speed `speed` (m/s) and yaw rate `rate` (rad/s), shared by
+    /// both action interfaces.
+    fn do_step(&mut self, speed: f64, rate: f64) -> Result<Step<Vec<f32>>, CorridorError> {
+        let d_prev = self.ground_distance();
+        self.fly(speed, rate)?;
         self.move_target();
         self.detect()?;
         self.steps += 1;
@@ -555,6 +618,75 @@ impl kestrel_core::Env for Tracking {
                 n: 4,
             });
         }
-        Ok(self.do_step(*action)?)
+        let (speed, rate) = Self::discrete_command(*action);
+        Ok(self.do_step(speed, rate)?)
+    }
+}
+
+/// `tracking-continuous`: [`Tracking`] with the action `[forward speed, yaw rate] ∈ [-1, 1]²`
+/// for DDPG and SAC, mapped by [`TrackingContinuous::command`] onto the discrete env's limits.
+/// The world, detector, observation, reward and success are [`Tracking`]'s own code. See the
+/// [module docs](self).
+#[derive(Debug, Clone)]
+pub struct TrackingContinuous {
+    world: Tracking,
+    action_space: Space,
+}
+
+impl TrackingContinuous {
+    /// The env with `detector`.
+    pub fn new(detector: Detector) -> Result<Self, CorridorError> {
+        let bad = |e: EnvError| CorridorError::Dataset(e.to_string());
+        Ok(Self {
+            world: Tracking::new(detector)?,
+            action_space: Space::Box(
+                BoxSpace::from_bounds(vec![-1.0, -1.0], vec![1.0, 1.0]).map_err(bad)?,
+            ),
+        })
+    }
+
+    /// The paper env (σ = 4 px, 10 % misses).
+    pub fn paper() -> Self {
+        Self::new(Detector::default()).expect("the default detector is valid")
+    }
+
+    /// The shared world, for its accessors (position, yaw, target, detection, statistics).
+    pub fn world(&self) -> &Tracking {
+        &self.world
+    }
+
+    /// Forward speed (m/s) and yaw rate (rad/s) of the action `a` (taken as in `[-1, 1]²`):
+    /// `v = FORWARD_SPEED · (a₀ + 1) / 2`, `ω = TURN_RATE · a₁`.
+    pub fn command(a: [f32; 2]) -> (f64, f64) {
+        (
+            FORWARD_SPEED * 0.5 * (f64::from(a[0]) + 1.0),
+            TURN_RATE * f64::from(a[1]),
+        )
+    }
+}
+
+impl kestrel_core::Env for TrackingContinuous {
+    type Obs = Vec<f32>;
+    type Action = Vec<f32>;
+
+    fn observation_space(&self) -> &Space {
+        &self.world.obs_space
+    }
+
+    fn action_space(&self) -> &Space {
+        &self.action_space
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<(Vec<f32>, Info), EnvError> {
+        Ok(self.world.do_reset(seed)?)
+    }
+
+    fn step(&mut self, action: &Vec<f32>) -> Result<Step<Vec<f32>>, EnvError> {
+        if !self.world.live {
+            return Err(EnvError::NeedsReset);
+        }
+        self.action_space.check_flat(action)?;
+        let (speed, rate) = Self::command([action[0], action[1]]);
+        Ok(self.world.do_step(speed, rate)?)
     }
 }
