@@ -48,6 +48,7 @@ pub mod dataset;
 pub mod dynamic;
 mod error;
 pub mod kinematics;
+pub mod pursuit;
 pub mod scripted;
 pub mod tracking;
 pub mod viz;
@@ -60,6 +61,7 @@ pub use corridor::{
 pub use dynamic::{CorridorDynamic, DynamicConfig, MovingObstacle, MovingShape};
 pub use error::CorridorError;
 pub use kinematics::{FirstOrderVelocity, KinematicState};
+pub use pursuit::{EpisodeStats, Pursuit, PursuitGains, TrackingSummary, run_episode};
 pub use tracking::{Detector, DetectorStats, Tracking, TrackingContinuous};
 
 /// Names of the envs this crate provides with discrete actions (for a CLI registry).
