@@ -208,7 +208,7 @@ pub fn envs() -> Vec<EnvEntry> {
             make: |_| Ok(continuous(kestrel_quad::CrazyflieHoverEnv::standard())),
         },
     ];
-    let corridor: [(&'static str, &'static str, bool); 7] = [
+    let corridor: [(&'static str, &'static str, bool); 8] = [
         (
             "corridor-static",
             "thesis corridor, 4 lattice levels, 150x150 depth + state, 6 actions",
@@ -243,6 +243,11 @@ pub fn envs() -> Vec<EnvEntry> {
             "tracking",
             "60x60 m arena, moving ground target seen through a simulated detector",
             true,
+        ),
+        (
+            "tracking-continuous",
+            "tracking with [forward speed, yaw rate] in [-1, 1]^2 for DDPG and SAC",
+            false,
         ),
     ];
     for (name, description, discrete) in corridor {

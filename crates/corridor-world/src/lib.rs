@@ -8,6 +8,7 @@
 //! | `corridor-static-continuous` | [`CorridorStaticContinuous`] (`Action = Vec<f32>`) | the same, `v ∈ [-1, 1]³` m/s |
 //! | `corridor-dynamic` | [`CorridorDynamic`] (`Action = usize`) | moving cubes and squashed cylinders, 3 stacked frames; `corridor-dynamic-shuffled` shuffles the level order |
 //! | `tracking` | [`Tracking`] (`Action = usize`) | docs/papers.md §5: a 60 × 60 m arena, a moving ground target and the simulated detector |
+//! | `tracking-continuous` | [`TrackingContinuous`] (`Action = Vec<f32>`) | the same, `[forward speed, yaw rate] ∈ [-1, 1]²` for DDPG and SAC |
 //! | `channel` | [`Channel`] (`Action = Vec<f32>`) | the I-TD3 obstacle channel (docs/papers.md §1), seed quadcopter under the PID attitude interface |
 //! | `channel-progress` | [`Channel`] (`Action = Vec<f32>`) | `channel` with the baselines' symmetric progress reward ([`ChannelReward::Progress`]) |
 //!
@@ -48,6 +49,7 @@ pub mod dataset;
 pub mod dynamic;
 mod error;
 pub mod kinematics;
+pub mod pursuit;
 pub mod scripted;
 pub mod tracking;
 pub mod viz;
@@ -62,18 +64,24 @@ pub use corridor::{
 pub use dynamic::{CorridorDynamic, DynamicConfig, MovingObstacle, MovingShape};
 pub use error::CorridorError;
 pub use kinematics::{FirstOrderVelocity, KinematicState};
-pub use tracking::{Detector, DetectorStats, Tracking};
+pub use pursuit::{EpisodeStats, Pursuit, PursuitGains, TrackingSummary, run_episode};
+pub use tracking::{Detector, DetectorStats, Tracking, TrackingContinuous};
 
 /// Names of the envs this crate provides with discrete actions (for a CLI registry).
-pub const DISCRETE_ENV_NAMES: [&str; 3] = [
+pub const DISCRETE_ENV_NAMES: [&str; 4] = [
     "corridor-static",
     "corridor-dynamic",
     "corridor-dynamic-shuffled",
+    "tracking",
 ];
 
 /// Names of the envs this crate provides with continuous actions (for a CLI registry).
-pub const CONTINUOUS_ENV_NAMES: [&str; 3] =
-    ["corridor-static-continuous", "channel", "channel-progress"];
+pub const CONTINUOUS_ENV_NAMES: [&str; 4] = [
+    "corridor-static-continuous",
+    "channel",
+    "channel-progress",
+    "tracking-continuous",
+];
 
 /// The discrete-action env called `name` with its paper config, boxed.
 pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
@@ -108,6 +116,7 @@ pub fn make_continuous_env(name: &str) -> Option<kestrel_core::DynContinuousEnv>
     match name {
         "corridor-static-continuous" => Some(Box::new(CorridorStaticContinuous::paper())),
         "channel" | "channel-progress" => make_channel(name).map(|c| Box::new(c) as _),
+        "tracking-continuous" => Some(Box::new(TrackingContinuous::paper())),
         _ => None,
     }
 }
