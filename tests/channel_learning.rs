@@ -33,8 +33,10 @@ fn success_rate(mut act: impl FnMut(&[f32], usize) -> Vec<f32>) -> f64 {
 }
 
 /// Measured (seed 0, 20k steps, greedy on 20 held-out starts): the `channel` preset 50%
-/// success (85 successes in 484 training episodes); the paper's I-TD3 without the action
-/// penalty 0% (33 in 1020 episodes, an actor at the bounds); random actions 0%. The test
+/// success, with the forward ray fan and the scaled state of today's `ChannelConfig` and with
+/// the full-circle unscaled state before it (85 successes in 484 training episodes then); the
+/// paper's I-TD3 without the action penalty 0% (33 in 1020 episodes, an actor at the bounds,
+/// full-circle state); random actions 0%. The test
 /// asks for a quarter: it cannot pass by chance, since the random policy reaches the exit
 /// of none of these starts and the greedy policy is deterministic.
 #[test]

@@ -31,9 +31,10 @@ use crate::error::{BoxError, Error, write_atomic};
 /// Root seed of the held-out evaluation layouts.
 pub const EVAL_SEED: u64 = 1_800_018;
 
-/// Env steps of a full run (about 2000 episodes once the policy flies, the paper's count;
-/// the episodes each run reached are reported).
-pub const FULL_STEPS: u64 = 150_000;
+/// Env steps of a full run: about 1000–1500 episodes (the episodes each run reached are
+/// reported), against the paper's 2000. It covers the paper's first successes (episode 260
+/// for I-TD3, about 1100 for TD3 and DDPG), not its final plateau (from episode 1500).
+pub const FULL_STEPS: u64 = 100_000;
 
 /// Env steps of a quick run.
 pub const QUICK_STEPS: u64 = 30_000;
@@ -68,13 +69,13 @@ pub fn paper() -> Paper {
         cell("td3", "TD3", "channel-progress", "td3"),
         cell("ddpg", "DDPG", "channel-progress", "ddpg"),
         cell(
-            "itd3-buffers",
+            "ablation-buffers",
             "dual buffers alone (progress reward)",
             "channel-progress",
             "itd3",
         ),
         cell(
-            "td3-shaped",
+            "ablation-reward",
             "shaped reward alone (TD3's buffer)",
             "channel",
             "td3",
@@ -181,10 +182,12 @@ pub fn paper() -> Paper {
             layouts. What it shows: that every cell runs and that the metrics and curves are \
             computed; the paper's first successes (episode 260 for I-TD3, about 1100 for the \
             baselines) lie beyond this budget.",
-        full_note: "150 000 env steps per run, 5 seeds, 100 held-out layouts. The paper trains \
-            2000 episodes per algorithm; a step budget ends a run at a different episode count \
-            per seed (the `training episodes` row), so the per-episode metrics are compared \
-            over the episodes each run reached.",
+        full_note: "100 000 env steps per run (about 1000–1500 episodes), 5 seeds, 100 held-out \
+            layouts. The paper trains 2000 episodes per algorithm; this budget covers its first \
+            successes (I-TD3 at episode 260, TD3 and DDPG near 1100) but not its final plateau \
+            (from episode 1500), so the `success, last 50 episodes` row is the rate the runs \
+            reached by the end of the budget, not the paper's final rate. A step budget ends \
+            each seed at a different episode count (the `training episodes` row).",
         curve: "success_rate",
         episode_curves: vec![
             EpisodeCurve {

@@ -22,9 +22,19 @@
 //!
 //! ## State (24 values)
 //!
-//! Goal position relative to the drone (3, goal point `(0, 40, 2)`), velocity (3), a fan of 16
-//! horizontal rays over the full circle starting at the heading (range 10 m, normalized), and
-//! the yaw as `(sin ψ, cos ψ)`.
+//! Goal position relative to the drone (3, goal point `(0, 40, 2)`, divided by the channel
+//! length), velocity (3, divided by [`CHANNEL_VELOCITY_SCALE`]), a fan of 16 horizontal rays
+//! over the 120° ahead (±60° about the heading, 8° apart; range 10 m, normalized), and the
+//! yaw as `(sin ψ, cos ψ)`.
+//!
+//! The forward fan and the scaling are ours (issue 18). The paper's state is "relative
+//! distance to nearest obstacle (simulated via depth or position)" from AirSim, whose depth
+//! camera looks ahead. Our first fan covered the full circle, 22.5° apart, and a 1.6 m gap
+//! subtends less than that from more than 4 m away: the agent saw the next gap only when
+//! it was too late to move 2–4 m sideways. On seed 200, I-TD3 with the full circle had no
+//! success in 858 episodes (40k steps); with the forward fan, its first success came at
+//! episode 664, and TD3 with the forward fan reached 43% success over episodes 900–965.
+//! [`ChannelConfig::fan_span`] and [`ChannelConfig::normalize_obs`] restore the old state.
 //!
 //! ## Reward (§2.3, overlapping cases ordered as docs/papers.md says)
 //!
@@ -102,19 +112,22 @@ pub struct ChannelConfig {
     pub speed_limit: f64,
     /// Drone, PID and control period (seed quadcopter, 0.1 s).
     pub interface: InterfaceConfig,
-    /// Scale the state for a learner (ours; the paper's state is unscaled, false): the goal
+    /// Scale the state for a learner (ours, true; the paper's state is unscaled): the goal
     /// position relative to the drone divided by the channel length, the velocity by
     /// [`CHANNEL_VELOCITY_SCALE`]. The rays are normalized either way. Scaling alone does not
     /// keep an actor off the tanh bounds here: after 6000 steps, I-TD3 and TD3 sat at a
     /// bound for 91–100% of states with and without it (`tests/saturation.rs`); the actors'
     /// `action_l2` penalty does.
     pub normalize_obs: bool,
-    /// Angular span of the 16-ray fan, centred on the heading (radians; `2π`, the full
-    /// circle, starting at the heading, by default).
+    /// Angular span of the 16-ray fan, centred on the heading (radians, in `(0, 2π]`; ours:
+    /// 120°, `2π/3`). `2π` is the full circle, the rays then starting at the heading.
     pub fan_span: f64,
     /// The per-step reward (I-TD3's shaped reward by default).
     pub reward: ChannelReward,
 }
+
+/// The default span of the ray fan, [`ChannelConfig::fan_span`]: 120° ahead (ours).
+pub const CHANNEL_FAN_SPAN: f64 = 2.0 * std::f64::consts::FRAC_PI_3;
 
 /// The velocity scale of [`ChannelConfig::normalize_obs`] (m/s, ours: a brisk flight through
 /// the channel).
@@ -139,8 +152,8 @@ impl Default for ChannelConfig {
             max_steps: 600,
             speed_limit: 0.2,
             interface: InterfaceConfig::default(),
-            normalize_obs: false,
-            fan_span: std::f64::consts::TAU,
+            normalize_obs: true,
+            fan_span: CHANNEL_FAN_SPAN,
             reward: ChannelReward::Shaped,
         }
     }

@@ -57,14 +57,36 @@ fn observation_at_a_scripted_start() {
     let (obs, _) = env
         .reset_to(&[row(8.0, 1.5, [true, true])], [0.0, 0.0, 2.0])
         .unwrap();
-    // Goal (0, 40, 2) relative to the drone.
-    assert_eq!(&obs[0..3], &[0.0, 40.0, 0.0]);
+    // Goal (0, 40, 2) relative to the drone, divided by the 40 m length.
+    assert_eq!(&obs[0..3], &[0.0, 1.0, 0.0]);
     assert_eq!(&obs[3..6], &[0.0, 0.0, 0.0]);
+    // 16 rays over ±60 degrees, 8 degrees apart: rays 7 and 8 point 4 degrees either side of
+    // the heading (+y) and meet the box face at y = 8 - 0.4 (the gap spans x 0.7..2.3; they
+    // cross y = 7.6 at |x| = 0.53).
+    let face = 7.6 / 4f64.to_radians().cos() / 10.0;
+    for k in [7, 8] {
+        assert!((f64::from(obs[6 + k]) - face).abs() < 1e-6, "{}", obs[6 + k]);
+    }
+    // Rays 0 and 15, 60 degrees off the heading, meet the side walls at |x| = 3 first.
+    let wall = 3.0 / 60f64.to_radians().sin() / 10.0;
+    for k in [0, 15] {
+        assert!((f64::from(obs[6 + k]) - wall).abs() < 1e-6, "{}", obs[6 + k]);
+    }
+    assert!((obs[22] - 1.0).abs() < 1e-6 && obs[23].abs() < 1e-6);
+
+    // The old state: the full circle from the heading, unscaled.
+    let mut c = ChannelConfig::default();
+    c.fan_span = std::f64::consts::TAU;
+    c.normalize_obs = false;
+    let mut env = Channel::new(c).unwrap();
+    let (obs, _) = env
+        .reset_to(&[row(8.0, 1.5, [true, true])], [0.0, 0.0, 2.0])
+        .unwrap();
+    assert_eq!(&obs[0..3], &[0.0, 40.0, 0.0]);
     // Ray 0 points along the heading (+y) and meets the box face at y = 8 - 0.4.
     assert!((obs[6] - 0.76).abs() < 1e-6, "{}", obs[6]);
     // Ray 4 (90 degrees left of +y, i.e. -x) meets the wall at x = -3.
     assert!((obs[10] - 0.3).abs() < 1e-6, "{}", obs[10]);
-    assert!((obs[22] - 1.0).abs() < 1e-6 && obs[23].abs() < 1e-6);
 }
 
 #[test]
