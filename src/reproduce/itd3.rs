@@ -100,7 +100,8 @@ pub fn paper() -> Paper {
         title: "I-TD3 against TD3 and DDPG in the narrow obstacle channel",
         cells,
         first_seed: 1000,
-        quick_seeds: 2,
+        // One seed: five cells of 30k steps are about eight minutes on two cores.
+        quick_seeds: 1,
         full_seeds: 5,
         eval_seed: EVAL_SEED,
         metrics: vec![
@@ -178,7 +179,7 @@ pub fn paper() -> Paper {
                 "DDPG, < 50% (an upper bound)",
             ),
         ],
-        quick_note: "30 000 env steps per run (roughly 500 episodes), 2 seeds, 20 held-out \
+        quick_note: "30 000 env steps per run (roughly 500 episodes), 1 seed, 20 held-out \
             layouts. What it shows: that every cell runs and that the metrics and curves are \
             computed; the paper's first successes (episode 260 for I-TD3, about 1100 for the \
             baselines) lie beyond this budget.",
