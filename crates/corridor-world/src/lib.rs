@@ -55,7 +55,8 @@ pub mod tracking;
 pub mod viz;
 
 pub use channel::{
-    CHANNEL_FAN_SPAN, CHANNEL_OBS_DIM, Channel, ChannelConfig, ChannelPart, ChannelReward, ChannelRow,
+    CHANNEL_FAN_SPAN, CHANNEL_OBS_DIM, Channel, ChannelConfig, ChannelPart, ChannelReward,
+    ChannelRow,
 };
 pub use corridor::{
     CorridorConfig, CorridorRewards, CorridorStatic, CorridorStaticContinuous, DISCRETE_ACTIONS,

@@ -65,12 +65,20 @@ fn observation_at_a_scripted_start() {
     // cross y = 7.6 at |x| = 0.53).
     let face = 7.6 / 4f64.to_radians().cos() / 10.0;
     for k in [7, 8] {
-        assert!((f64::from(obs[6 + k]) - face).abs() < 1e-6, "{}", obs[6 + k]);
+        assert!(
+            (f64::from(obs[6 + k]) - face).abs() < 1e-6,
+            "{}",
+            obs[6 + k]
+        );
     }
     // Rays 0 and 15, 60 degrees off the heading, meet the side walls at |x| = 3 first.
     let wall = 3.0 / 60f64.to_radians().sin() / 10.0;
     for k in [0, 15] {
-        assert!((f64::from(obs[6 + k]) - wall).abs() < 1e-6, "{}", obs[6 + k]);
+        assert!(
+            (f64::from(obs[6 + k]) - wall).abs() < 1e-6,
+            "{}",
+            obs[6 + k]
+        );
     }
     assert!((obs[22] - 1.0).abs() < 1e-6 && obs[23].abs() < 1e-6);
 
