@@ -34,6 +34,7 @@ pub mod episodes;
 pub mod itd3;
 pub mod kinodynamic;
 pub mod run;
+pub mod tracking;
 
 /// How long a reproduction runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -171,6 +172,8 @@ pub enum Unit {
     Metres,
     /// Steps.
     Steps,
+    /// Seconds.
+    Seconds,
     /// A plain number.
     Plain,
 }
@@ -185,6 +188,7 @@ impl Unit {
             Unit::Percent => format!("{:.1}%", 100.0 * value),
             Unit::Metres => format!("{value:.3} m"),
             Unit::Steps => format!("{value:.1}"),
+            Unit::Seconds => format!("{value:.1} s"),
             Unit::Plain => format!("{value:.3}"),
         }
     }
@@ -311,7 +315,7 @@ impl Paper {
 
 /// Every reproduced paper, in section order.
 pub fn papers() -> Vec<Paper> {
-    vec![itd3::paper(), kinodynamic::paper()]
+    vec![itd3::paper(), kinodynamic::paper(), tracking::paper()]
 }
 
 /// The ids of [`papers`].
@@ -349,10 +353,7 @@ const TUNED: &[(&str, &str, &str)] = &[
     ("mountain-car-continuous", "sd3", "fast"),
     ("mountain-car-continuous", "etgl", "fast"),
     ("mountain-car-continuous", "sac", "fast"),
-    ("tracking", "dqn", "tracking"),
     ("tracking", "ddqn", "tracking"),
-    ("tracking-continuous", "ddpg", "tracking-paper"),
-    ("tracking-continuous", "sac", "tracking-paper"),
     ("corridor-static", "dqn", "corridor"),
     ("corridor-static", "ddqn", "corridor"),
     ("corridor-static", "ppo", "corridor"),
@@ -549,5 +550,16 @@ mod tests {
         assert_eq!(auto_preset("dqn", "cartpole"), "cartpole");
         assert_eq!(auto_preset("td3", "channel"), "channel");
         assert_eq!(auto_preset("sac", "quad-target"), "etgl-paper");
+        // §5's cells; Double DQN, which no cell trains, from the table.
+        assert_eq!(auto_preset("dqn", "tracking"), "tracking");
+        assert_eq!(auto_preset("ddpg", "tracking-continuous"), "tracking-paper");
+        assert_eq!(auto_preset("sac", "tracking-continuous"), "tracking-paper");
+        assert_eq!(auto_preset("ddqn", "tracking"), "tracking");
+    }
+
+    #[test]
+    fn papers_are_listed_in_section_order() {
+        let sections: Vec<u8> = papers().iter().map(|p| p.section).collect();
+        assert!(sections.windows(2).all(|w| w[0] < w[1]), "{sections:?}");
     }
 }
