@@ -185,8 +185,11 @@ pub fn paper() -> Paper {
         ],
         claims,
         quick_note: "100 000 env steps per trained run (about 830 episodes of 60 s), 2 seeds, \
-            100 held-out episodes. What it shows: that every cell trains and is measured the \
-            same way; the learned policies are not the paper's table at this budget. The path \
+            100 held-out episodes; about 11 minutes on one core. What it shows: that every cell \
+            trains and is measured the same way, not the paper's table. In our quick run (seeds \
+            3000-3001) SAC reached 77-84% success and DQN 58-67%, both with few collisions; DDPG \
+            stayed below 10% (it flies long paths without holding the target); the PID pursuit \
+            pilot, which needs no training, held the target best (96%, no collision). The path \
             length rows are not comparable with the paper's (module docs: ours is the distance \
             flown in a 60 s episode).",
         full_note: "1 000 000 env steps per trained run (about 8300 episodes of 60 s), 5 seeds, \
