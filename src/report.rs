@@ -311,6 +311,31 @@ fn eval_curve(dir: &Path, column: &str) -> Result<Vec<(f64, f64)>, Error> {
     Ok(out)
 }
 
+/// Whether `s` meets the paper's `claim` (`higher` is better, or lower), and the verdict in
+/// words: "above" and "below" say where our CI lies against the paper's number, whichever
+/// direction is better; one seed has no CI.
+pub fn verdict(s: &CellStat, claim: f64, higher: bool) -> (bool, String) {
+    let (ok, sure, refuted) = if higher {
+        (s.mean >= claim, s.low >= claim, s.high < claim)
+    } else {
+        (s.mean <= claim, s.high <= claim, s.low > claim)
+    };
+    let (better, worse) = if higher {
+        ("above", "below")
+    } else {
+        ("below", "above")
+    };
+    let v = match (s.n, ok, sure, refuted) {
+        (1, true, ..) => "met (one seed, no CI)".to_string(),
+        (1, false, ..) => "not met (one seed, no CI)".to_string(),
+        (_, true, true, _) => format!("met (CI {better})"),
+        (_, true, false, _) => "met (CI overlaps)".to_string(),
+        (_, false, _, true) => format!("not met (CI {worse})"),
+        (_, false, _, false) => "not met (CI overlaps)".to_string(),
+    };
+    (ok, v)
+}
+
 /// The curve `ec` over training episodes for every cell: `curves/<cell>-<key>.csv`, and
 /// `episodes-<key>.svg`/`.png`. Returns the SVG's name, or `None` if no run logged episodes.
 fn episode_curve(
@@ -427,40 +452,28 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
                 match stats.get(&(c.cell.to_string(), c.metric.to_string())) {
                     Some(s) => {
                         met.1 += 1;
-                        let ok = if higher {
-                            s.mean >= c.value
-                        } else {
-                            s.mean <= c.value
-                        };
-                        let sure = if higher {
-                            s.low >= c.value
-                        } else {
-                            s.high <= c.value
-                        };
-                        let refuted = if higher {
-                            s.high < c.value
-                        } else {
-                            s.low > c.value
-                        };
+                        let (ok, v) = verdict(s, c.value, higher);
                         if ok {
                             met.0 += 1;
                         }
-                        let v = match (ok, sure, refuted) {
-                            (true, true, _) => "met (CI above)",
-                            (true, false, _) => "met (CI overlaps)",
-                            (false, _, true) => "not met (CI below)",
-                            (false, _, false) => "not met (CI overlaps)",
+                        // A metric some runs never reached (a first success) is averaged
+                        // over the runs that reached it: say how many.
+                        let runs = finished_runs(c.cell);
+                        let n = if runs > s.n {
+                            format!("{} of {runs}", s.n)
+                        } else {
+                            s.n.to_string()
                         };
-                        (s.show(unit), unit.format(s.iqm), s.n.to_string(), v)
+                        (s.show(unit), unit.format(s.iqm), n, v)
                     }
                     // Finished runs without the metric: a first success never reached.
                     None if finished_runs(c.cell) > 0 => (
                         "—".into(),
                         "—".into(),
-                        "0".into(),
-                        "not reached in any finished run",
+                        format!("0 of {}", finished_runs(c.cell)),
+                        "not reached in any finished run".into(),
                     ),
-                    None => ("—".into(), "—".into(), "0".into(), "no runs"),
+                    None => ("—".into(), "—".into(), "0".into(), "no runs".into()),
                 };
             let _ = writeln!(
                 tables,
@@ -682,4 +695,36 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
         tables: tables_path,
         claims_met: met,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The verdict's words follow the metric's direction: a collision rate whose whole CI lies
+    /// under the paper's is "met (CI below)", a success rate's over it "met (CI above)".
+    #[test]
+    fn verdicts_name_where_the_ci_lies() {
+        let stat = |values: &[f64]| CellStat::of(values);
+        let low = stat(&[0.01, 0.02, 0.03]);
+        assert_eq!(verdict(&low, 0.05, false), (true, "met (CI below)".into()));
+        assert_eq!(
+            verdict(&low, 0.005, false),
+            (false, "not met (CI above)".into())
+        );
+        let high = stat(&[0.8, 0.85, 0.9]);
+        assert_eq!(verdict(&high, 0.7, true), (true, "met (CI above)".into()));
+        assert_eq!(
+            verdict(&high, 0.95, true),
+            (false, "not met (CI below)".into())
+        );
+        assert_eq!(
+            verdict(&high, 0.84, true),
+            (true, "met (CI overlaps)".into())
+        );
+        assert_eq!(
+            verdict(&stat(&[0.5]), 0.4, true),
+            (true, "met (one seed, no CI)".into())
+        );
+    }
 }
