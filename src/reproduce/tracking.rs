@@ -99,6 +99,22 @@ fn cell(id: &str, label: &str, env: &str, algo: &str, preset: &str) -> Cell {
 pub fn paper() -> Paper {
     let cells = vec![
         cell("dqn", "DQN", DISCRETE_ENV, "dqn", "tracking"),
+        // Ours: the paper's DQN with Adam lr 1e-4. With the paper's 1e-3 the greedy success
+        // swings between 0% and 80% from one evaluation to the next and ends at 27% after 1M
+        // steps. Tuned on seeds 200-202 (episodes 7000-7099, not EVAL_SEED): lr 1e-4 gave 71%,
+        // 43% and 41% success after 300k steps with at most 2% collisions, against 22% and 55%
+        // collisions with 1e-3 (seed 200), and 87% with 4% collisions after 1M steps (seed 200).
+        {
+            let mut c = cell(
+                "tuned-dqn",
+                "DQN, lr 1e-4 (ours)",
+                DISCRETE_ENV,
+                "dqn",
+                "tracking",
+            );
+            c.overrides.insert("lr".into(), toml::Value::Float(1e-4));
+            c
+        },
         cell("ddpg", "DDPG", CONTINUOUS_ENV, "ddpg", "tracking-paper"),
         cell("sac", "SAC", CONTINUOUS_ENV, "sac", "tracking-paper"),
         cell("pid", "PID pursuit", CONTINUOUS_ENV, "pid", "none"),
@@ -119,6 +135,13 @@ pub fn paper() -> Paper {
     let mut claims = Vec::new();
     for (cell, what, success, path, collision) in [
         ("dqn", "DQN (ours, the paper's)", 0.92, 15.3, 0.05),
+        (
+            "tuned-dqn",
+            "DQN, against our lr 1e-4 cell",
+            0.92,
+            15.3,
+            0.05,
+        ),
         ("ddpg", "DDPG", 0.85, 16.1, 0.08),
         ("sac", "SAC", 0.88, 15.7, 0.06),
         ("pid", "PID control", 0.75, 18.2, 0.12),
