@@ -67,6 +67,14 @@ pub enum Error {
 }
 
 impl Error {
+    /// A failure of the run in `dir`, keeping its cause.
+    pub fn run(dir: impl Into<PathBuf>, source: impl Into<BoxError>) -> Self {
+        Error::Run {
+            dir: dir.into(),
+            source: source.into(),
+        }
+    }
+
     /// An I/O error with its operation and path.
     pub fn io(op: &'static str, path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> Self {
         let path = path.into();

@@ -49,17 +49,10 @@ pub fn checkpoint_file(algo: &str) -> Option<&'static str> {
     }
 }
 
-fn run_err(dir: &Path, e: impl Into<BoxError>) -> Error {
-    Error::Run {
-        dir: dir.to_path_buf(),
-        source: e.into(),
-    }
-}
-
 impl Policy {
     /// Loads the policy of the run in `dir` from its last checkpoint.
     pub fn load(dir: &Path) -> Result<Self, Error> {
-        let spec = RunSpec::read(dir).map_err(|e| run_err(dir, e))?;
+        let spec = RunSpec::read(dir).map_err(|e| Error::run(dir, e))?;
         let file = checkpoint_file(&spec.algo).ok_or_else(|| Error::UnknownName {
             what: "algorithm",
             name: spec.algo.clone(),
@@ -71,7 +64,7 @@ impl Policy {
         })?;
         let p = dir.join("checkpoint").join(file);
         if !p.is_file() {
-            return Err(run_err(
+            return Err(Error::run(
                 dir,
                 format!(
                     "no checkpoint {} (the run has not written one yet)",
@@ -80,22 +73,22 @@ impl Policy {
             ));
         }
         Ok(match spec.algo.as_str() {
-            "dqn" | "ddqn" => {
-                Policy::Value(Box::new(DqnAgent::load(&p).map_err(|e| run_err(dir, e))?))
-            }
+            "dqn" | "ddqn" => Policy::Value(Box::new(
+                DqnAgent::load(&p).map_err(|e| Error::run(dir, e))?,
+            )),
             "ppo" | "trpo" => {
-                let ck = kestrel_nn::Checkpoint::load(&p).map_err(|e| run_err(dir, e))?;
-                match make_env(&spec.env).map_err(|e| run_err(dir, e))? {
+                let ck = kestrel_nn::Checkpoint::load(&p).map_err(|e| Error::run(dir, e))?;
+                match make_env(&spec.env).map_err(|e| Error::run(dir, e))? {
                     AnyEnv::Discrete(_) => Policy::PgDiscrete(Box::new(
-                        PgAgent::from_checkpoint(&ck, 0).map_err(|e| run_err(dir, e))?,
+                        PgAgent::from_checkpoint(&ck, 0).map_err(|e| Error::run(dir, e))?,
                     )),
                     AnyEnv::Continuous(_) => Policy::PgContinuous(Box::new(
-                        PgAgent::from_checkpoint(&ck, 0).map_err(|e| run_err(dir, e))?,
+                        PgAgent::from_checkpoint(&ck, 0).map_err(|e| Error::run(dir, e))?,
                     )),
                 }
             }
             // The six actor-critics (checkpoint_file knows no other algorithm).
-            _ => Policy::ActorCritic(Box::new(AcAgent::load(&p).map_err(|e| run_err(dir, e))?)),
+            _ => Policy::ActorCritic(Box::new(AcAgent::load(&p).map_err(|e| Error::run(dir, e))?)),
         })
     }
 

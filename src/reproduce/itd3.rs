@@ -16,7 +16,6 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::Path;
 
 use kestrel_core::Env;
 use kestrel_core::harness::EpisodeRecord;
@@ -214,13 +213,6 @@ pub fn paper() -> Paper {
     }
 }
 
-fn run_err(dir: &Path, source: impl Into<BoxError>) -> Error {
-    Error::Run {
-        dir: dir.to_path_buf(),
-        source: source.into(),
-    }
-}
-
 /// The paper's four metrics from the training episodes (seed §3.2).
 pub fn training_metrics(eps: &[EpisodeRecord], m: &mut BTreeMap<String, f64>) {
     m.insert("episodes".into(), eps.len() as f64);
@@ -339,15 +331,15 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     let policy = ctx
         .policy
         .as_deref_mut()
-        .ok_or_else(|| run_err(dir, "every itd3 cell is a trained actor"))?;
+        .ok_or_else(|| Error::run(dir, "every itd3 cell is a trained actor"))?;
     let mut env = kestrel_corridor::make_channel(&ctx.cell.env)
-        .ok_or_else(|| run_err(dir, format!("`{}` is not a channel env", ctx.cell.env)))?;
+        .ok_or_else(|| Error::run(dir, format!("`{}` is not a channel env", ctx.cell.env)))?;
     let mut act = |_: &Channel, o: &[f32]| policy.continuous(o);
     let mut csv = String::from("instance,seed,success,steps,crow_fly\n");
     let (mut ok, mut steps, mut crow) = (0usize, Vec::new(), Vec::new());
     for k in 0..ctx.instances {
         let seed = ctx.seed + k as u64;
-        let f = fly(&mut env, seed, &mut act).map_err(|e| run_err(dir, e))?;
+        let f = fly(&mut env, seed, &mut act).map_err(|e| Error::run(dir, e))?;
         let _ = writeln!(
             csv,
             "{k},{seed},{},{},{}",

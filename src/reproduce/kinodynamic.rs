@@ -178,13 +178,6 @@ fn scenario_of(env: &str) -> Result<(usize, Scenario), Error> {
     Ok((name.dim, name.scenario))
 }
 
-fn run_err(dir: &Path, source: impl Into<BoxError>) -> Error {
-    Error::Run {
-        dir: dir.to_path_buf(),
-        source: source.into(),
-    }
-}
-
 /// Fractions of the instances by outcome, and the mean steps of the successful ones.
 fn outcome_metrics<const D: usize>(r: &BenchmarkReport<D>, m: &mut BTreeMap<String, f64>) {
     let n = r.instances.len().max(1) as f64;
@@ -228,7 +221,7 @@ fn bench<const D: usize>(
     }
     if let Some(policy) = ctx.policy.as_deref_mut() {
         // The agent's view: the registered env's config (normalized, relative).
-        let cfg = agent_config::<D>(scenario).map_err(|e| run_err(dir, e))?;
+        let cfg = agent_config::<D>(scenario).map_err(|e| Error::run(dir, e))?;
         let mut failure: Option<BoxError> = None;
         let report = run_discrete(&cfg, &spec, |obs| match policy.discrete(obs) {
             Ok(a) => a,
@@ -237,19 +230,19 @@ fn bench<const D: usize>(
                 0
             }
         })
-        .map_err(|e| run_err(dir, e))?;
+        .map_err(|e| Error::run(dir, e))?;
         match failure {
-            Some(e) => Err(run_err(dir, e)),
+            Some(e) => Err(Error::run(dir, e)),
             None => Ok(report),
         }
     } else {
-        let mut cfg = scenario.config::<D>().map_err(|e| run_err(dir, e))?;
+        let mut cfg = scenario.config::<D>().map_err(|e| Error::run(dir, e))?;
         if let Some(g) = goal {
             // The decoder reads the goal from the observation only for random goals.
             cfg.goal = g;
         }
-        let pd = pd_policy(&cfg).map_err(|e| run_err(dir, e))?;
-        run_discrete(&cfg, &spec, pd).map_err(|e| run_err(dir, e))
+        let pd = pd_policy(&cfg).map_err(|e| Error::run(dir, e))?;
+        run_discrete(&cfg, &spec, pd).map_err(|e| Error::run(dir, e))
     }
 }
 
@@ -365,7 +358,7 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     if let Some(p) = ctx.policy.as_deref()
         && !p.is_discrete()
     {
-        return Err(run_err(
+        return Err(Error::run(
             ctx.dir,
             "the kinodynamic benchmark needs a discrete policy",
         ));

@@ -48,7 +48,6 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::Path;
 
 use kestrel_core::Env;
 use kestrel_corridor::viz::{Overlay, top_down_svg_overlays};
@@ -225,13 +224,6 @@ pub fn paper() -> Paper {
     }
 }
 
-fn run_err(dir: &Path, source: impl Into<BoxError>) -> Error {
-    Error::Run {
-        dir: dir.to_path_buf(),
-        source: source.into(),
-    }
-}
-
 /// The paper's metrics of `episodes`, and the detector's over their frames.
 pub fn tracking_metrics(
     episodes: &[EpisodeStats],
@@ -382,7 +374,7 @@ where
     let mut episodes = Vec::with_capacity(ctx.instances);
     for k in 0..ctx.instances {
         let seed = ctx.seed + k as u64;
-        let f = fly(env, world, seed, act).map_err(|e| run_err(dir, e))?;
+        let f = fly(env, world, seed, act).map_err(|e| Error::run(dir, e))?;
         let s = f.stats;
         let _ = writeln!(
             csv,
@@ -446,14 +438,14 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     let detector = Detector::default();
     match (ctx.cell.env.as_str(), ctx.policy.take()) {
         (DISCRETE_ENV, p) => {
-            let mut env = Tracking::new(detector).map_err(|e| run_err(dir, e))?;
+            let mut env = Tracking::new(detector).map_err(|e| Error::run(dir, e))?;
             match p {
                 Some(p) if p.is_discrete() => {
                     let r = evaluate_on(ctx, &mut env, |e| e, &mut |o, _| p.discrete(o));
                     ctx.policy = Some(p);
                     r
                 }
-                Some(p) => Err(run_err(
+                Some(p) => Err(Error::run(
                     dir,
                     format!(
                         "`{DISCRETE_ENV}` needs a discrete policy; this {} policy has box actions",
@@ -469,7 +461,7 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
             }
         }
         (CONTINUOUS_ENV, p) => {
-            let mut env = TrackingContinuous::new(detector).map_err(|e| run_err(dir, e))?;
+            let mut env = TrackingContinuous::new(detector).map_err(|e| Error::run(dir, e))?;
             let world = TrackingContinuous::world;
             match p {
                 Some(p) if !p.is_discrete() => {
@@ -477,7 +469,7 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
                     ctx.policy = Some(p);
                     r
                 }
-                Some(p) => Err(run_err(
+                Some(p) => Err(Error::run(
                     dir,
                     format!(
                         "`{CONTINUOUS_ENV}` needs a policy with box actions; this {} policy is \
