@@ -348,6 +348,15 @@ fn unknown_names_list_the_valid_ones() {
     );
     let e = fails(&["sweep", "kinodynamic", "--shard", "3/3"]);
     assert!(e.contains("shard `3/3`"), "{e}");
+    let e = fails(&[
+        "reproduce",
+        "itd3",
+        "--instances",
+        "0",
+        "--out",
+        "/nonexistent/x",
+    ]);
+    assert!(e.contains("--instances must be at least 1"), "{e}");
 }
 
 #[test]

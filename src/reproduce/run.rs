@@ -156,6 +156,10 @@ pub fn paper_jobs(
     if seeds == 0 {
         return Err(Error::Invalid("--seeds must be at least 1".into()));
     }
+    // A paper's metrics are means over the final evaluation's instances: none is no metric.
+    if sel.overrides.instances == Some(0) {
+        return Err(Error::Invalid("--instances must be at least 1".into()));
+    }
     let cells: Vec<&Cell> = paper
         .cells
         .iter()
