@@ -336,6 +336,17 @@ pub fn verdict(s: &CellStat, claim: f64, higher: bool) -> (bool, String) {
     (ok, v)
 }
 
+/// The mean of `v` over seeds, its standard deviation, and the ±1 sd band; a rate's band
+/// (`rate`) stays inside [0, 1].
+fn band(v: &[f64], rate: bool) -> (f64, f64, f64, f64) {
+    let (m, sd) = (mean(v), if v.len() > 1 { std_dev(v) } else { 0.0 });
+    if rate {
+        (m, sd, (m - sd).max(0.0), (m + sd).min(1.0))
+    } else {
+        (m, sd, m - sd, m + sd)
+    }
+}
+
 /// The curve `ec` over training episodes for every cell: `curves/<cell>-<key>.csv`, and
 /// `episodes-<key>.svg`/`.png`. Returns the SVG's name, or `None` if no run logged episodes.
 fn episode_curve(
@@ -361,12 +372,10 @@ fn episode_curve(
             if v.is_empty() {
                 continue;
             }
-            let (m, sd) = (mean(&v), if v.len() > 1 { std_dev(&v) } else { 0.0 });
-            let (lo, hi) = if ec.quantity == crate::reproduce::episodes::EpisodeQuantity::Success {
-                ((m - sd).max(0.0), (m + sd).min(1.0))
-            } else {
-                (m - sd, m + sd)
-            };
+            let (m, sd, lo, hi) = band(
+                &v,
+                ec.quantity == crate::reproduce::episodes::EpisodeQuantity::Success,
+            );
             // Episodes are counted from 1, as papers do.
             let _ = writeln!(c, "{},{m},{sd},{lo},{hi},{}", i + 1, v.len());
             points.push(((i + 1) as f64, m, lo, hi));
@@ -551,13 +560,7 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
         for i in 0..len {
             let step = per_seed[0][i].0;
             let v: Vec<f64> = per_seed.iter().map(|s| s[i].1).collect();
-            let (m, sd) = (mean(&v), if v.len() > 1 { std_dev(&v) } else { 0.0 });
-            // A rate's band stays inside [0, 1].
-            let (lo, hi) = if column.ends_with("rate") {
-                ((m - sd).max(0.0), (m + sd).min(1.0))
-            } else {
-                (m - sd, m + sd)
-            };
+            let (m, sd, lo, hi) = band(&v, column.ends_with("rate"));
             let _ = writeln!(c, "{step},{m},{sd},{lo},{hi},{}", v.len());
             points.push((step, m, lo, hi));
         }
