@@ -115,6 +115,196 @@ pub fn curves(
     Ok([svg, png])
 }
 
+/// A 3-D path: a label and its `[x, y, z]` points.
+pub type Path3 = (String, Vec<[f64; 3]>);
+
+/// Draws `paths` as three projections side by side (xz, yz and xy), with `target` marked,
+/// into `<stem>.svg` and `<stem>.png`. Returns the two file names.
+pub fn projections(
+    stem: &Path,
+    title: &str,
+    paths: &[Path3],
+    target: [f64; 3],
+) -> Result<[PathBuf; 2], Error> {
+    const SIZE: (u32, u32) = (1200, 440);
+    let svg = stem.with_extension("svg");
+    let png = stem.with_extension("png");
+    write_svg(&svg, SIZE, |root| {
+        draw_projections(root, title, paths, target).map_err(|e| e.to_string())
+    })?;
+    write_png(&png, SIZE, |root| {
+        draw_projections(root, title, paths, target).map_err(|e| e.to_string())
+    })?;
+    Ok([svg, png])
+}
+
+/// The range of axis `k` over `paths` and `target`, padded, at least 1 wide.
+fn axis_range(paths: &[Path3], target: [f64; 3], k: usize) -> (f64, f64) {
+    let (mut lo, mut hi) = (target[k], target[k]);
+    for p in paths.iter().flat_map(|(_, p)| p) {
+        if p[k].is_finite() {
+            lo = lo.min(p[k]);
+            hi = hi.max(p[k]);
+        }
+    }
+    let mid = 0.5 * (lo + hi);
+    let half = (0.5 * (hi - lo)).max(0.5) * 1.1;
+    (mid - half, mid + half)
+}
+
+fn draw_projections<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    paths: &[Path3],
+    target: [f64; 3],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    const NAMES: [&str; 3] = ["x (m)", "y (m)", "z (m)"];
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 20))?;
+    let panels = root.split_evenly((1, 3));
+    for (panel, (h, v)) in panels.iter().zip([(0, 2), (1, 2), (0, 1)]) {
+        let (x0, x1) = axis_range(paths, target, h);
+        let (y0, y1) = axis_range(paths, target, v);
+        let mut chart = ChartBuilder::on(panel)
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(48)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        chart
+            .configure_mesh()
+            .x_desc(NAMES[h])
+            .y_desc(NAMES[v])
+            .light_line_style(WHITE.mix(0.0))
+            .draw()?;
+        for (i, (label, p)) in paths.iter().enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            let series = chart.draw_series(LineSeries::new(
+                p.iter()
+                    .filter(|q| q[h].is_finite() && q[v].is_finite())
+                    .map(|q| (q[h], q[v])),
+                color.stroke_width(2),
+            ))?;
+            if h == 0 && v == 2 {
+                series.label(label.clone()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                });
+            }
+        }
+        chart.draw_series(std::iter::once(Cross::new(
+            (target[h], target[v]),
+            6,
+            BLACK.stroke_width(2),
+        )))?;
+        if h == 0 && v == 2 {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK.mix(0.3))
+                .position(SeriesLabelPosition::LowerRight)
+                .draw()?;
+        }
+    }
+    Ok(())
+}
+
+/// One bar: a label, the value and its interval `(low, high)`.
+pub type Bar = (String, f64, f64, f64);
+
+/// Draws groups of bars with their intervals as whiskers into `<stem>.svg` and
+/// `<stem>.png`: one group per label of the first series, one colour per series. Returns the two
+/// file names.
+pub fn bars(
+    stem: &Path,
+    title: &str,
+    y_label: &str,
+    series: &[(String, Vec<Bar>)],
+) -> Result<[PathBuf; 2], Error> {
+    const SIZE: (u32, u32) = (900, 540);
+    let svg = stem.with_extension("svg");
+    let png = stem.with_extension("png");
+    write_svg(&svg, SIZE, |root| {
+        draw_bars(root, title, y_label, series).map_err(|e| e.to_string())
+    })?;
+    write_png(&png, SIZE, |root| {
+        draw_bars(root, title, y_label, series).map_err(|e| e.to_string())
+    })?;
+    Ok([svg, png])
+}
+
+fn draw_bars<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    y_label: &str,
+    series: &[(String, Vec<Bar>)],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
+    let groups: Vec<String> = series
+        .first()
+        .map(|(_, b)| b.iter().map(|b| b.0.clone()).collect())
+        .unwrap_or_default();
+    let mut top = 0.0f64;
+    for b in series.iter().flat_map(|(_, b)| b) {
+        for v in [b.1, b.3] {
+            if v.is_finite() {
+                top = top.max(v);
+            }
+        }
+    }
+    if top <= 0.0 {
+        top = 1.0;
+    }
+    let n = groups.len().max(1) as f64;
+    let k = series.len().max(1) as f64;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(60)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..n, 0.0..top * 1.35)?;
+    let names = groups.clone();
+    chart
+        .configure_mesh()
+        .y_desc(y_label)
+        .x_labels(groups.len().max(1) * 2 + 1)
+        .x_label_formatter(&move |x| {
+            let i = x.floor() as usize;
+            if (x - i as f64 - 0.5).abs() < 1e-6 {
+                names.get(i).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        })
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
+    for (j, (label, bars)) in series.iter().enumerate() {
+        let color = PALETTE[j % PALETTE.len()];
+        let w = 0.8 / k;
+        let x = |i: usize| i as f64 + 0.1 + j as f64 * w;
+        let fine = || bars.iter().enumerate().filter(|(_, b)| b.1.is_finite());
+        chart
+            .draw_series(fine().map(|(i, b)| {
+                Rectangle::new([(x(i), 0.0), (x(i) + w * 0.9, b.1)], color.filled())
+            }))?
+            .label(label.clone())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], color.filled()));
+        chart.draw_series(
+            fine()
+                .filter(|(_, b)| b.2.is_finite() && b.3.is_finite())
+                .map(|(i, b)| {
+                    let c = x(i) + w * 0.45;
+                    PathElement::new(vec![(c, b.2), (c, b.3)], BLACK.stroke_width(2))
+                }),
+        )?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
+    Ok(())
+}
+
 /// A success map: start points in a plane, coloured by outcome, over the workspace with
 /// the obstacles' footprints.
 #[derive(Debug, Clone, PartialEq)]
@@ -321,5 +511,58 @@ mod tests {
             count(&|p| p[0] > 180 && p[1] < 90 && p[2] < 90) > 5,
             "no red failure point"
         );
+    }
+
+    #[test]
+    fn projections_draw_three_panels_and_the_target() {
+        let dir = tempfile::tempdir().unwrap();
+        let path: Vec<[f64; 3]> = (0..=90)
+            .map(|k| [0.01 * k as f64, 0.0, 1.0 + 0.1 * k as f64])
+            .collect();
+        let [svg, png] = projections(
+            &dir.path().join("t"),
+            "flight",
+            &[("ETGL".into(), path)],
+            [0.0, 0.0, 10.0],
+        )
+        .unwrap();
+        let svg = std::fs::read_to_string(svg).unwrap();
+        for axis in ["x (m)", "y (m)", "z (m)", "ETGL"] {
+            assert!(svg.contains(axis), "{axis} missing");
+        }
+        // PALETTE[0] draws the path once per panel and once in the legend.
+        let blue = svg
+            .lines()
+            .filter(|l| l.contains("<polyline") && l.contains("#1F77B4"))
+            .count();
+        assert_eq!(blue, 4, "one path per panel and the legend's");
+        assert_png(&png, (1200, 440));
+    }
+
+    #[test]
+    fn bars_draw_every_group_and_series() {
+        let dir = tempfile::tempdir().unwrap();
+        let series = vec![
+            (
+                "ours".to_string(),
+                vec![
+                    ("DDPG".to_string(), 1.0, 0.8, 1.2),
+                    ("ETGL".to_string(), 0.2, 0.1, 0.3),
+                ],
+            ),
+            (
+                "paper".to_string(),
+                vec![
+                    ("DDPG".to_string(), 1.1, f64::NAN, f64::NAN),
+                    ("ETGL".to_string(), 0.21, f64::NAN, f64::NAN),
+                ],
+            ),
+        ];
+        let [svg, png] = bars(&dir.path().join("b"), "RMSE", "m", &series).unwrap();
+        let svg = std::fs::read_to_string(svg).unwrap();
+        for t in ["DDPG", "ETGL", "ours", "paper"] {
+            assert!(svg.contains(t), "{t} missing");
+        }
+        assert_png(&png, (900, 540));
     }
 }

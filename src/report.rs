@@ -404,6 +404,79 @@ fn episode_curve(
     Ok(Some(format!("{stem}.svg")))
 }
 
+/// The run whose figures stand for a cell: the median seed by `key` (the lower median for
+/// an even count; runs without the metric are skipped), else the first finished one.
+fn figure_run<'a>(rs: &[&'a FoundRun], key: Option<&str>) -> Option<&'a FoundRun> {
+    let finished = || rs.iter().copied().filter(|r| r.metrics.is_some());
+    if let Some(key) = key {
+        let mut ranked: Vec<(f64, &FoundRun)> = finished()
+            .filter_map(|r| {
+                let v = r.metrics.as_ref()?.evaluation.metrics.get(key).copied()?;
+                v.is_finite().then_some((v, r))
+            })
+            .collect();
+        if !ranked.is_empty() {
+            ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.spec.seed.cmp(&b.1.spec.seed)));
+            return Some(ranked[(ranked.len() - 1) / 2].1);
+        }
+    }
+    finished().next()
+}
+
+/// Draws `chart` into `<key>.svg`/`.png` in `out`; `None` if no cell has any of its metrics.
+fn bar_chart(
+    g: &Grouped<'_>,
+    paper: &crate::reproduce::Paper,
+    chart: &crate::reproduce::BarChart,
+    stats: &BTreeMap<(String, String), CellStat>,
+    out: &Path,
+) -> Result<Option<String>, Error> {
+    let cells: Vec<&crate::reproduce::Cell> = g
+        .cells
+        .iter()
+        .map(|(c, _)| c)
+        .filter(|c| {
+            chart
+                .metrics
+                .iter()
+                .any(|m| stats.contains_key(&(c.id.clone(), m.to_string())))
+        })
+        .collect();
+    if cells.is_empty() {
+        return Ok(None);
+    }
+    let mut series: Vec<(String, Vec<crate::plot::Bar>)> = Vec::new();
+    for key in &chart.metrics {
+        let label = paper.metric(key).map_or(*key, |m| m.label).to_string();
+        let bars = cells
+            .iter()
+            .map(|c| match stats.get(&(c.id.clone(), key.to_string())) {
+                Some(s) => (c.id.clone(), s.mean, s.low, s.high),
+                None => (c.id.clone(), f64::NAN, f64::NAN, f64::NAN),
+            })
+            .collect();
+        series.push((label, bars));
+    }
+    if let Some(first) = chart.metrics.first() {
+        let bars: Vec<crate::plot::Bar> = cells
+            .iter()
+            .map(|c| {
+                let v = paper
+                    .claims
+                    .iter()
+                    .find(|cl| cl.cell == c.id && cl.metric == *first)
+                    .map_or(f64::NAN, |cl| cl.value);
+                (c.id.clone(), v, f64::NAN, f64::NAN)
+            })
+            .collect();
+        if bars.iter().any(|b| b.1.is_finite()) {
+            series.push(("paper".into(), bars));
+        }
+    }
+    crate::plot::bars(&out.join(chart.key), chart.title, chart.y_label, &series)?;
+    Ok(Some(format!("{}.svg", chart.key)))
+}
+
 /// Writes the report of the runs under `roots` into `out`.
 pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
     let runs = find_runs(roots)?;
@@ -599,10 +672,22 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
         }
     }
 
-    // The paper's figures: those of each cell's first finished seed.
+    // Bar charts over the cells.
+    let mut bar_figures: Vec<(String, &'static str)> = Vec::new();
+    if let Some(p) = &g.paper {
+        for chart in &p.bars {
+            if let Some(f) = bar_chart(&g, p, chart, &stats, out)? {
+                bar_figures.push((f, chart.title));
+            }
+        }
+    }
+
+    // The paper's figures: those of each cell's median seed by the paper's figure metric,
+    // else of its first finished seed.
     let mut figures: Vec<(String, String)> = Vec::new();
     for (cell, rs) in &g.cells {
-        if let Some(r) = rs.iter().find(|r| r.metrics.is_some())
+        let key = g.paper.as_ref().and_then(|p| p.figure_seed);
+        if let Some(r) = figure_run(rs, key)
             && let Some(m) = &r.metrics
         {
             for (name, caption) in &m.evaluation.figures {
@@ -652,6 +737,12 @@ pub fn report(roots: &[PathBuf], out: &Path) -> Result<ReportSummary, Error> {
         );
         for (f, label) in &episode_figures {
             let _ = writeln!(md, "![{label}]({f})\n");
+        }
+    }
+    if !bar_figures.is_empty() {
+        let _ = writeln!(md, "## Bars\n");
+        for (f, title) in &bar_figures {
+            let _ = writeln!(md, "![{title}]({f})\n\n*{title}* (also as PNG)\n");
         }
     }
     if !figures.is_empty() {

@@ -77,8 +77,9 @@ const SAC_PRESETS: Presets<sac::SacConfig, 4> = [
     ("etgl-paper", sac::SacConfig::etgl_paper),
     ("tracking-paper", sac::SacConfig::tracking_paper),
 ];
-const PPO_PRESETS: Presets<PpoConfig, 4> = [
+const PPO_PRESETS: Presets<PpoConfig, 5> = [
     ("default", PpoConfig::default),
+    ("etgl-paper", PpoConfig::etgl_paper),
     ("corridor", PpoConfig::corridor),
     ("cartpole", PpoConfig::cartpole),
     ("pendulum", PpoConfig::pendulum),

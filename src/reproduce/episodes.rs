@@ -19,6 +19,8 @@ pub enum EpisodeQuantity {
     Progress,
     /// The mean length of the successful episodes (missing where none succeeded).
     SuccessLength,
+    /// The mean undiscounted episode return.
+    Return,
 }
 
 /// A learning curve over training episodes.
@@ -71,6 +73,10 @@ pub fn window_value(eps: &[EpisodeRecord], q: EpisodeQuantity) -> Option<f64> {
                 .collect();
             (!v.is_empty()).then(|| kestrel_core::stats::mean(&v))
         }
+        EpisodeQuantity::Return => {
+            let v: Vec<f64> = eps.iter().map(|e| e.ret).collect();
+            Some(kestrel_core::stats::mean(&v))
+        }
     }
 }
 
@@ -106,5 +112,10 @@ mod tests {
         assert_eq!(len[2], None, "episodes 1 and 2 failed");
         let p = rolling(&eps, EpisodeQuantity::Progress, 3);
         assert_eq!(p[8], Some((6.0 + 7.0 + 8.0) / 3.0));
+        let returns: Vec<EpisodeRecord> = (0..4)
+            .map(|i| EpisodeRecord::new(i, i, i as f64 * 2.0, 5, None, 0.0))
+            .collect();
+        let r = rolling(&returns, EpisodeQuantity::Return, 2);
+        assert_eq!(r, vec![Some(0.0), Some(1.0), Some(3.0), Some(5.0)]);
     }
 }

@@ -209,6 +209,8 @@ pub fn paper() -> Paper {
                 window: WINDOW,
             },
         ],
+        figure_seed: None,
+        bars: Vec::new(),
         evaluate,
     }
 }

@@ -165,6 +165,8 @@ pub fn paper() -> Paper {
             scenario (§V), about 5000 times more.",
         curve: "success_rate",
         episode_curves: Vec::new(),
+        figure_seed: None,
+        bars: Vec::new(),
         evaluate,
     }
 }

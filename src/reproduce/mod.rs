@@ -31,6 +31,7 @@ use crate::error::Error;
 use crate::policy::Policy;
 
 pub mod episodes;
+pub mod etgl;
 pub mod itd3;
 pub mod kinodynamic;
 pub mod run;
@@ -289,8 +290,28 @@ pub struct Paper {
     /// Learning curves over training episodes (from `progress.csv`), for papers that plot
     /// per-episode metrics.
     pub episode_curves: Vec<episodes::EpisodeCurve>,
+    /// The metric whose median seed gives each cell's figures in the report (`None`: the
+    /// first finished seed).
+    pub figure_seed: Option<&'static str>,
+    /// Bar charts over the cells, drawn by the report.
+    pub bars: Vec<BarChart>,
     /// Turns a trained policy (or a baseline) into the paper's metrics.
     pub evaluate: fn(&mut EvalContext<'_>) -> Result<Evaluation, Error>,
+}
+
+/// A bar chart of metrics over a paper's cells: one group per cell with a value, one bar
+/// per metric (mean over seeds with its 95% CI), and the paper's value of the first metric
+/// beside them where it has one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BarChart {
+    /// File stem in the report directory (`rmse-bars`).
+    pub key: &'static str,
+    /// Title.
+    pub title: &'static str,
+    /// The y-axis label.
+    pub y_label: &'static str,
+    /// The metrics, one bar each.
+    pub metrics: Vec<&'static str>,
 }
 
 impl Paper {
@@ -315,7 +336,12 @@ impl Paper {
 
 /// Every reproduced paper, in section order.
 pub fn papers() -> Vec<Paper> {
-    vec![itd3::paper(), kinodynamic::paper(), tracking::paper()]
+    vec![
+        itd3::paper(),
+        etgl::paper(),
+        kinodynamic::paper(),
+        tracking::paper(),
+    ]
 }
 
 /// The ids of [`papers`].
@@ -369,10 +395,6 @@ const TUNED: &[(&str, &str, &str)] = &[
     ("corridor-dynamic-shuffled", "ppo", "corridor"),
     ("corridor-dynamic-shuffled", "trpo", "corridor"),
     ("channel", "ddpg", "channel"),
-    ("quad-target", "ddpg", "etgl-paper"),
-    ("quad-target", "td3", "etgl-paper"),
-    ("quad-target", "sd3", "etgl-paper"),
-    ("quad-target", "sac", "etgl-paper"),
     ("di-s1", "ddqn", "kinodynamic-small"),
     ("di-s2", "ddqn", "kinodynamic-small"),
     ("di-s3", "ddqn", "kinodynamic-small"),

@@ -220,6 +220,8 @@ pub fn paper() -> Paper {
             on one core).",
         curve: "success_rate",
         episode_curves: Vec::new(),
+        figure_seed: None,
+        bars: Vec::new(),
         evaluate,
     }
 }

@@ -391,6 +391,11 @@ impl QuadTargetEnv {
         self.max_agent_steps
     }
 
+    /// Agent steps taken in the current episode (0 right after a reset).
+    pub fn episode_steps(&self) -> usize {
+        self.agent_steps
+    }
+
     /// Crash test from the Euler cosines: `|φ| > π/3 ⇔ cos φ < 1/2` (and the same for θ).
     fn crashed(&self, trig: &[f64; 6]) -> bool {
         let c = self.cos_crash_tilt;

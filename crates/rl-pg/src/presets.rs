@@ -22,6 +22,20 @@ impl PpoConfig {
         }
     }
 
+    /// docs/papers.md §2 (the ETGL-DDPG quadcopter comparison's PPO row): 400-300 ReLU
+    /// networks, lr 1e-4 (the paper's actor lr; PPO's one optimizer trains both heads), batch
+    /// 64; rollouts, epochs, clip and GAE are SB3's (the paper gives none of them).
+    pub fn etgl_paper() -> Self {
+        let mut c = Self {
+            batch_size: 64,
+            learning_rate: 1e-4,
+            ..Self::default()
+        };
+        c.rollout.net.hidden = vec![400, 300];
+        c.rollout.net.activation = kestrel_nn::Activation::Relu;
+        c
+    }
+
     /// rl-zoo's tuned CartPole-v1 hyper-parameters: 8 envs × 32 steps, batch 256, 20
     /// epochs, γ 0.98, λ 0.8, lr 1e-3 falling linearly, clip 0.2, no entropy bonus.
     pub fn cartpole() -> Self {
