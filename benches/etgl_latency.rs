@@ -40,11 +40,18 @@
 //!
 //! The networks are the freshly initialized ones of a fixed seed (the cost of a dense
 //! forward or backward pass does not depend on the weights).
+//!
+//! Clock: wall time (criterion's default). With `KESTREL_BENCH_CPU_TIME=1` every benchmark
+//! measures the CPU time of the benchmarking thread instead (`CLOCK_THREAD_CPUTIME_ID`),
+//! which leaves out the time the thread waits for a core on a machine shared with other
+//! jobs (it still includes their cache and memory-bandwidth interference).
+#![allow(unsafe_code)] // one libc::clock_gettime call, see `thread_cpu_time`
 
 use std::hint::black_box;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{BenchmarkGroup, Criterion, SamplingMode};
 use kestrel::ac::ddpg::DdpgConfig;
 use kestrel::ac::etgl::EtglConfig;
 use kestrel::ac::sac::SacConfig;
@@ -69,10 +76,53 @@ fn env() -> QuadTargetEnv {
     QuadTargetEnv::paper()
 }
 
-fn criterion_config() -> Criterion {
+/// CPU time of the calling thread.
+fn thread_cpu_time() -> Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_THREAD_CPUTIME_ID is supported on
+    // every Linux the workspace builds for.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &raw mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// Criterion measurement: the benchmarking thread's CPU time (formatted as wall time is).
+struct ThreadCpuTime;
+
+static WALL: WallTime = WallTime;
+
+impl Measurement for ThreadCpuTime {
+    type Intermediate = Duration;
+    type Value = Duration;
+    fn start(&self) -> Duration {
+        thread_cpu_time()
+    }
+    fn end(&self, i: Duration) -> Duration {
+        thread_cpu_time().saturating_sub(i)
+    }
+    fn add(&self, v1: &Duration, v2: &Duration) -> Duration {
+        *v1 + *v2
+    }
+    fn zero(&self) -> Duration {
+        Duration::ZERO
+    }
+    fn to_f64(&self, v: &Duration) -> f64 {
+        v.as_nanos() as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        WALL.formatter()
+    }
+}
+
+fn criterion_config<M: Measurement>(m: M) -> Criterion<M> {
     Criterion::default()
+        .with_measurement(m)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(3))
+        .configure_from_args()
 }
 
 /// An off-policy algorithm with its replay buffer filled by the loop's warm-up path, and
@@ -148,8 +198,8 @@ where
 }
 
 /// `inference/<name>` and `control_cycle/<name>` for a greedy `act`.
-fn bench_acting(
-    c: &mut Criterion,
+fn bench_acting<M: Measurement>(
+    c: &mut Criterion<M>,
     name: &str,
     obs: &[f32],
     mut act: impl FnMut(&[f32]) -> Vec<f32>,
@@ -176,9 +226,7 @@ fn bench_acting(
     g.finish();
 }
 
-fn grad_group(
-    c: &mut Criterion,
-) -> criterion::BenchmarkGroup<'_, criterion::measurement::WallTime> {
+fn grad_group<M: Measurement>(c: &mut Criterion<M>) -> BenchmarkGroup<'_, M> {
     let mut g = c.benchmark_group("grad_step");
     // Milliseconds per iteration: flat sampling keeps the 3 s budget.
     g.sampling_mode(SamplingMode::Flat);
@@ -187,7 +235,7 @@ fn grad_group(
 }
 
 /// `grad_step/<name>` (one env step's worth of updates), then inference and control cycle.
-fn bench_off_policy<C>(c: &mut Criterion, name: &str, cfg: &C) -> Filled<C>
+fn bench_off_policy<C, M: Measurement>(c: &mut Criterion<M>, name: &str, cfg: &C) -> Filled<C>
 where
     C: BuildOffPolicy<QuadTargetEnv, Algorithm = ActorCritic<C>> + Serialize + Clone,
 {
@@ -210,21 +258,27 @@ where
 
 /// Times only the second (`second = true`) or the first call of each pair of `learn` calls,
 /// the pairs aligned on TD3's delay phase (the actor moves on every even call).
-fn bench_td3_phase<C: Serialize>(c: &mut Criterion, name: &str, f: &mut Filled<C>, second: bool) {
+fn bench_td3_phase<C: Serialize, M: Measurement>(
+    c: &mut Criterion<M>,
+    m: &M,
+    name: &str,
+    f: &mut Filled<C>,
+    second: bool,
+) {
     let mut g = grad_group(c);
     g.bench_function(name, |b| {
         b.iter_custom(|iters| {
             if f.calls % 2 == 1 {
                 f.learn();
             }
-            let mut timed = Duration::ZERO;
+            let mut timed = m.zero();
             for _ in 0..iters {
                 if second {
                     f.learn();
                 }
-                let t0 = Instant::now();
+                let t0 = m.start();
                 f.learn();
-                timed += t0.elapsed();
+                timed = m.add(&timed, &m.end(t0));
                 if !second {
                     f.learn();
                 }
@@ -235,11 +289,11 @@ fn bench_td3_phase<C: Serialize>(c: &mut Criterion, name: &str, f: &mut Filled<C
     g.finish();
 }
 
-fn off_policy(c: &mut Criterion) {
+fn off_policy<M: Measurement>(c: &mut Criterion<M>, m: &M) {
     bench_off_policy(c, "ddpg", &DdpgConfig::etgl_paper());
     let mut td3 = bench_off_policy(c, "td3", &Td3Config::etgl_paper());
-    bench_td3_phase(c, "td3-critic", &mut td3, false);
-    bench_td3_phase(c, "td3-critic-actor", &mut td3, true);
+    bench_td3_phase(c, m, "td3-critic", &mut td3, false);
+    bench_td3_phase(c, m, "td3-critic-actor", &mut td3, true);
     drop(td3);
     let mut sd3 = bench_off_policy(c, "sd3", &Sd3Config::etgl_paper());
     let mut g = grad_group(c);
@@ -251,7 +305,7 @@ fn off_policy(c: &mut Criterion) {
 }
 
 /// PPO with the paper's networks: 400-300 ReLU policy and value nets, batch 64.
-fn ppo(c: &mut Criterion) {
+fn ppo<M: Measurement>(c: &mut Criterion<M>) {
     let net = NetConfig {
         hidden: vec![400, 300],
         activation: Activation::Relu,
@@ -326,7 +380,7 @@ fn ppo(c: &mut Criterion) {
     bench_acting(c, "ppo", &obs, |o| agent.predict(o).expect("predict"));
 }
 
-fn env_step(c: &mut Criterion) {
+fn env_step<M: Measurement>(c: &mut Criterion<M>) {
     let mut env = env();
     let space: Space = env.action_space().clone();
     let mut rng = rng_from_seed(SEED);
@@ -349,9 +403,18 @@ fn env_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group! {
-    name = benches;
-    config = criterion_config();
-    targets = env_step, off_policy, ppo
+fn run<M: Measurement>(m: M, timer: &M) {
+    let mut c = criterion_config(m);
+    env_step(&mut c);
+    off_policy(&mut c, timer);
+    ppo(&mut c);
+    c.final_summary();
 }
-criterion_main!(benches);
+
+fn main() {
+    if std::env::var_os("KESTREL_BENCH_CPU_TIME").is_some_and(|v| v != "0") {
+        run(ThreadCpuTime, &ThreadCpuTime);
+    } else {
+        run(WallTime, &WallTime);
+    }
+}
