@@ -367,7 +367,7 @@ fn ppo<M: Measurement>(c: &mut Criterion<M>) {
         };
     }
     r.last_values = vec![value(&mut model, &obs)];
-    eprintln!("ppo: a {len}-step rollout of {} episode end(s)", episode);
+    eprintln!("ppo: a {len}-step rollout of {episode} episode end(s)");
 
     let mut g = grad_group(c);
     g.bench_function("ppo", |b| {
