@@ -49,12 +49,13 @@ const DDPG_PRESETS: Presets<ddpg::DdpgConfig, 6> = [
     ("etgl-paper", ddpg::DdpgConfig::etgl_paper),
     ("tracking-paper", ddpg::DdpgConfig::tracking_paper),
 ];
-const TD3_PRESETS: Presets<td3::Td3Config, 5> = [
+const TD3_PRESETS: Presets<td3::Td3Config, 6> = [
     ("default", td3::Td3Config::default),
     ("itd3-paper", td3::Td3Config::itd3_paper),
     ("channel", td3::Td3Config::channel),
     ("fast", td3::Td3Config::fast),
     ("etgl-paper", td3::Td3Config::etgl_paper),
+    ("hover", td3::Td3Config::hover),
 ];
 const ITD3_PRESETS: Presets<itd3::Itd3Config, 2> = [
     ("default", itd3::Itd3Config::default),

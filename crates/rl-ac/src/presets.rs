@@ -126,6 +126,39 @@ impl Td3Config {
         c.actor_lr = 1e-4;
         c
     }
+
+    /// `quad-hover-crazyflie` in as little wall time as we could (ours; issue 17, "learning
+    /// to fly in seconds", in the spirit of RLtools, Eschmann et al. 2023: TD3, small nets,
+    /// the previous action already in the observation): 64-64 ReLU nets, batch 64, γ 0.99,
+    /// lr 1e-3 (both), τ 0.005, policy delay 2, 2000 random steps, one update per env step,
+    /// buffer 300k, exploration N(0, 0.1²), target smoothing σ̃ 0.1 clipped at 0.3 (TD3's
+    /// 0.2 / 0.5 halved). All values are ours, not the paper's.
+    ///
+    /// Chosen by single runs on tuning seed 100 only (150k env steps, greedy success on 100
+    /// starts reset from 900_000 + k, evaluated every 10k steps; the held-out starts of
+    /// `examples/hover_in_seconds.rs` were never used): this config was the only one to pass
+    /// 50% (72% at 130k steps, then 0% again at 140k); the same with TD3's 0.2 / 0.5 smoothing
+    /// peaked at 30% (130k); γ 0.98 and γ 0.95, actor lr 3e-4, or exploration σ 0.05 never
+    /// passed 1%; batch 256 was at 0% at 60k steps and cost 2.3 ms of wall time per step,
+    /// against 0.8 ms at batch 64 (on a loaded 2-core AMD EPYC). The cost of the gradient
+    /// step dominates the wall time; the env step and acting are a few µs.
+    pub fn hover() -> Self {
+        Self {
+            off: OffPolicyConfig {
+                gamma: 0.99,
+                buffer_size: 300_000,
+                batch_size: 64,
+                learning_starts: 2_000,
+                train_freq: 1,
+                gradient_steps: 1,
+                actor_hidden: vec![64, 64],
+                critic_hidden: vec![64, 64],
+            },
+            target_noise: 0.1,
+            target_noise_clip: 0.3,
+            ..Self::default()
+        }
+    }
 }
 
 // sd3
