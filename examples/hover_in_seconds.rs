@@ -231,12 +231,16 @@ fn run_seed(cfg: &Td3Config, seed: u64, a: &Args) -> Result<SeedRun, BoxError> {
         evals += 1;
         if !a.quiet {
             println!(
-                "  seed {seed} step {:>7}: success {:5.1}%  crashed {:5.1}%  length {:5.1}  final error {:5.3} m  train {train_wall:6.2} s  eval {eval_wall:5.2} s",
+                "  seed {seed} step {:>7}: success {:5.1}%  crashed {:5.1}%  length {:5.1}  final error {} m  train {train_wall:6.2} s  eval {eval_wall:5.2} s",
                 t.steps(),
                 100.0 * e.success,
                 100.0 * e.crashed,
                 e.length,
-                e.final_error
+                if e.final_error.is_nan() {
+                    "  n/a".to_string()
+                } else {
+                    format!("{:5.3}", e.final_error)
+                }
             );
         }
         if e.success >= a.target || t.steps() >= a.max_steps {

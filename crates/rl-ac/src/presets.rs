@@ -141,7 +141,9 @@ impl Td3Config {
     /// peaked at 30% (130k); γ 0.98 and γ 0.95, actor lr 3e-4, or exploration σ 0.05 never
     /// passed 1%; batch 256 was at 0% at 60k steps and cost 2.3 ms of wall time per step,
     /// against 0.8 ms at batch 64 (on a loaded 2-core AMD EPYC). The cost of the gradient
-    /// step dominates the wall time; the env step and acting are a few µs.
+    /// step dominates the wall time; the env step and acting are a few µs. On the held-out
+    /// measurement (`examples/hover_in_seconds.rs`, training seeds 0–4, 200k steps) no seed
+    /// reached 95% success (best evaluation 76%): the goal of RLtools' 18 s is not met.
     pub fn hover() -> Self {
         Self {
             off: OffPolicyConfig {
