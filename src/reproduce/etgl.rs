@@ -4,8 +4,11 @@
 //! Cells: the six learners on `quad-target` with the paper's hyperparameters (400-300
 //! networks, actor lr 1e-4, critic lr 1e-3, batch 64, OU σ 0.2 for DDPG, SD3 and ETGL); the
 //! cascaded PID ([`kestrel_quad::baseline::PidAgent`], which reads the true state) as a
-//! baseline evaluated without training; and Table 3's ablation of ETGL-DDPG: fixed n = 5, fixed
-//! n = 3, without the dual buffer, and n = 1.
+//! baseline evaluated without training; Table 3's ablation of ETGL-DDPG: fixed n = 5, fixed
+//! n = 3, without the dual buffer, and n = 1; and, for the issue's "learning to fly in
+//! seconds" (after RLtools), `hover`: TD3's `hover` preset (ours) on `quad-hover-crazyflie`,
+//! greedy success and final distance over `instances` held-out random starts. Its wall time
+//! to 95% success is measured by `examples/hover_in_seconds.rs`, not by the cell.
 //!
 //! ## Metrics
 //!
@@ -46,7 +49,7 @@ use kestrel_core::Env;
 use kestrel_core::harness::EpisodeRecord;
 use kestrel_quad::baseline::PidAgent;
 use kestrel_quad::target::{EPISODE_RMSE, TRACKING_RMSE};
-use kestrel_quad::{QuadTargetConfig, QuadTargetEnv};
+use kestrel_quad::{CrazyflieHoverEnv, QuadTargetConfig, QuadTargetEnv};
 
 use super::episodes::{self, EpisodeCurve, EpisodeQuantity};
 use super::{Budget, Cell, Claim, EvalContext, Evaluation, Metric, Paper, Unit};
@@ -79,6 +82,15 @@ pub const EVAL_POSITION_NOISE: f64 = 0.5;
 pub const EVAL_ATTITUDE_NOISE: f64 = 10.0 * std::f64::consts::PI / 180.0;
 
 const ENV: &str = "quad-target";
+
+/// The env of the `hover` cell.
+const HOVER_ENV: &str = "quad-hover-crazyflie";
+
+/// Env steps of the `hover` cell's full run (`examples/hover_in_seconds.rs`' budget).
+pub const HOVER_FULL_STEPS: u64 = 200_000;
+
+/// Env steps of the `hover` cell's quick run.
+pub const HOVER_QUICK_STEPS: u64 = 30_000;
 
 fn cell(id: &str, label: &str, algo: &str, preset: &str) -> Cell {
     let baseline = algo == "pid";
@@ -149,6 +161,24 @@ pub fn paper() -> Paper {
             "without-dual-buffer",
         ),
         cell("ablation-n1", "ETGL-DDPG, n = 1", "etgl", "one-step"),
+        {
+            // "Learning to fly in seconds" (RLtools): TD3's `hover` preset on the Crazyflie
+            // task; its wall time to 95% is measured by `examples/hover_in_seconds.rs`.
+            let mut c = cell(
+                "hover",
+                "Crazyflie hover, TD3 `hover` (ours)",
+                "td3",
+                "hover",
+            );
+            c.env = HOVER_ENV.into();
+            c.quick.steps = HOVER_QUICK_STEPS;
+            c.quick.eval_every = HOVER_QUICK_STEPS / 10;
+            c.quick.checkpoint_every = HOVER_QUICK_STEPS;
+            c.full.steps = HOVER_FULL_STEPS;
+            c.full.eval_every = HOVER_FULL_STEPS / 20;
+            c.full.checkpoint_every = HOVER_FULL_STEPS / 2;
+            c
+        },
     ];
     let m = |key, label, unit, higher_is_better| Metric {
         key,
@@ -368,6 +398,12 @@ pub fn paper() -> Paper {
                 false,
             ),
             m(
+                "hover_distance",
+                "final distance to the set point (hover)",
+                Unit::Metres,
+                false,
+            ),
+            m(
                 "flight_seconds",
                 "greedy flight time, paper start",
                 Unit::Seconds,
@@ -493,7 +529,51 @@ fn trajectory_csv(flight: &Flight, dt: f64) -> String {
     s
 }
 
+/// The `hover` cell: greedy flights from `instances` held-out random starts of the
+/// Crazyflie task (reset seeds from [`EVAL_SEED`]).
+fn evaluate_hover(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
+    let dir = ctx.dir;
+    let mut ev = Evaluation::default();
+    let policy = ctx
+        .policy
+        .as_deref_mut()
+        .ok_or_else(|| Error::run(dir, "the hover cell is a trained actor"))?;
+    let mut env = CrazyflieHoverEnv::standard();
+    let mut csv = String::from("instance,seed,success,final_distance,steps\n");
+    let (mut ok, mut dist) = (0usize, Vec::new());
+    for k in 0..ctx.instances {
+        let seed = ctx.seed + k as u64;
+        let (mut obs, _) = env.reset(Some(seed)).map_err(|e| Error::run(dir, e))?;
+        let mut steps = 0usize;
+        loop {
+            let a = policy.continuous(&obs).map_err(|e| Error::run(dir, e))?;
+            let st = env.step(&a).map_err(|e| Error::run(dir, e))?;
+            steps += 1;
+            if st.done() {
+                let success = st.info.success() == Some(true);
+                let d = (env.state().position - env.target()).norm();
+                let _ = writeln!(csv, "{k},{seed},{},{d},{steps}", u8::from(success));
+                ok += usize::from(success);
+                dist.push(d);
+                break;
+            }
+            obs = st.obs;
+        }
+    }
+    write_atomic(&dir.join("eval-starts.csv"), csv.as_bytes())?;
+    if ctx.instances > 0 {
+        ev.metrics
+            .insert("eval_success".into(), ok as f64 / ctx.instances as f64);
+        ev.metrics
+            .insert("hover_distance".into(), kestrel_core::stats::mean(&dist));
+    }
+    Ok(ev)
+}
+
 fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
+    if ctx.cell.env == HOVER_ENV {
+        return evaluate_hover(ctx);
+    }
     let dir = ctx.dir;
     let mut ev = Evaluation::default();
     let eps = episodes::training_log(dir)?;
