@@ -115,7 +115,7 @@ fn cell(id: &str, label: &str, algo: &str, preset: &str) -> Cell {
 
 /// ETGL-DDPG with a fixed-horizon n-step target (Table 3's "fixed n" rows): the standard
 /// n-step return of the literature, which leaves out the rows without n stored successors
-/// (see [`kestrel_rl_ac::etgl`]'s module docs for how this differs from the longest n-step
+/// (see [`kestrel_ac::etgl`]'s module docs for how this differs from the longest n-step
 /// target on this time-limited task).
 fn fixed_n(n: i64) -> Cell {
     let mut c = cell(
