@@ -495,6 +495,18 @@ struct Flight {
 /// A pilot: the action from the env (the PID reads its true state) and the observation.
 type Pilot<'a> = dyn FnMut(&QuadTargetEnv, &[f32]) -> Result<Vec<f32>, BoxError> + 'a;
 
+/// The cascaded PID as a pilot: it reads the true state and clears its integrators at
+/// every episode start.
+fn pid_pilot(env: &QuadTargetEnv) -> Result<Box<Pilot<'static>>, kestrel_quad::QuadError> {
+    let mut pid = PidAgent::new(&env.config().params, env.agent_dt())?;
+    Ok(Box::new(move |env: &QuadTargetEnv, _: &[f32]| {
+        if env.episode_steps() == 0 {
+            pid.reset();
+        }
+        Ok(pid.act(env.state(), &env.target()))
+    }))
+}
+
 fn fly(env: &mut QuadTargetEnv, seed: u64, act: &mut Pilot<'_>) -> Result<Flight, BoxError> {
     let (mut obs, _) = env.reset(Some(seed))?;
     let p = |env: &QuadTargetEnv| {
@@ -588,16 +600,7 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     let dt = paper_env.agent_dt();
     let mut policy = ctx.policy.take();
     let mut act: Box<Pilot<'_>> = match (ctx.cell.algo.as_str(), policy.as_deref_mut()) {
-        ("pid", _) => {
-            let mut pid =
-                PidAgent::new(&paper_env.config().params, dt).map_err(|e| Error::run(dir, e))?;
-            Box::new(move |env: &QuadTargetEnv, _: &[f32]| {
-                if env.episode_steps() == 0 {
-                    pid.reset();
-                }
-                Ok(pid.act(env.state(), &env.target()))
-            })
-        }
+        ("pid", _) => pid_pilot(&paper_env).map_err(|e| Error::run(dir, e))?,
         (_, Some(p)) => Box::new(move |_: &QuadTargetEnv, o: &[f32]| p.continuous(o)),
         (algo, None) => {
             return Err(Error::run(
@@ -738,14 +741,8 @@ mod tests {
     #[test]
     fn the_pid_pilot_reproduces_the_baseline_table() {
         let mut env = QuadTargetEnv::paper();
-        let mut pid = PidAgent::new(&env.config().params, env.agent_dt()).unwrap();
-        let mut act = |env: &QuadTargetEnv, _: &[f32]| -> Result<Vec<f32>, BoxError> {
-            if env.episode_steps() == 0 {
-                pid.reset();
-            }
-            Ok(pid.act(env.state(), &env.target()))
-        };
-        let f = fly(&mut env, 0, &mut act).unwrap();
+        let mut act = pid_pilot(&env).unwrap();
+        let f = fly(&mut env, 0, &mut *act).unwrap();
         assert!(f.success);
         assert_eq!(f.steps, 500);
         assert!(f.rmse_last3s < 0.002, "{}", f.rmse_last3s);
