@@ -179,6 +179,15 @@ where
     AnyEnv::Discrete(Box::new(env))
 }
 
+/// A `quad-target` variant by name ([`kestrel_quad::QuadTargetConfig::named`]).
+fn quad_target(name: &str) -> Result<AnyEnv, EnvError> {
+    let config = kestrel_quad::QuadTargetConfig::named(name)
+        .ok_or_else(|| EnvError::Config(format!("no quad-target variant {name}")))?;
+    kestrel_quad::QuadTargetEnv::new(config)
+        .map(continuous)
+        .map_err(EnvError::from)
+}
+
 /// Every registered env, in display order.
 pub fn envs() -> Vec<EnvEntry> {
     let mut all = vec![
@@ -200,7 +209,17 @@ pub fn envs() -> Vec<EnvEntry> {
         EnvEntry {
             name: "quad-target",
             description: "quadrotor target reaching, docs/papers.md §2: 36-D obs, 4 rotor speeds, 15 s",
-            make: |_| Ok(continuous(kestrel_quad::QuadTargetEnv::paper())),
+            make: quad_target,
+        },
+        EnvEntry {
+            name: "quad-target-hover",
+            description: "quad-target with rotor speeds around hover, w_hover (1 + 0.1 a) (ours)",
+            make: quad_target,
+        },
+        EnvEntry {
+            name: "quad-target-hover-rates",
+            description: "quad-target-hover with the body rates observed: 45-D obs (ours)",
+            make: quad_target,
         },
         EnvEntry {
             name: "quad-hover-crazyflie",

@@ -113,6 +113,24 @@ fn cell(id: &str, label: &str, algo: &str, preset: &str) -> Cell {
     }
 }
 
+/// The env of the `-ours` cells: the paper's task and reward with rotor speeds around hover
+/// and the body rates observed ([`QuadTargetConfig::named`]).
+pub const OURS_ENV: &str = "quad-target-hover-rates";
+
+/// A cell of the paper's learner and hyperparameters on one of our interfaces to the same
+/// task (`env`): the diagnosis of `docs/results/etgl.md` (the paper's rotor-speed range lets
+/// the actor switch the rotors off; eq. 29 shows the body rates only as 10 ms differences).
+fn ours(id: &str, learner: &str, algo: &str, preset: &str, env: &str) -> Cell {
+    let what = if env == OURS_ENV {
+        "rotors around hover + body rates"
+    } else {
+        "rotors around hover"
+    };
+    let mut c = cell(id, &format!("{learner}, {what} (ours)"), algo, preset);
+    c.env = env.into();
+    c
+}
+
 /// ETGL-DDPG with a fixed-horizon n-step target (Table 3's "fixed n" rows): the standard
 /// n-step return of the literature, which leaves out the rows without n stored successors
 /// (see [`kestrel_ac::etgl`]'s module docs for how this differs from the longest n-step
@@ -151,6 +169,15 @@ pub fn paper() -> Paper {
         },
         cell("etgl", "ETGL-DDPG", "etgl", "default"),
         cell("td3", "TD3 (extra row)", "td3", "etgl-paper"),
+        ours("etgl-ours", "ETGL-DDPG", "etgl", "default", OURS_ENV),
+        ours("ddpg-ours", "DDPG", "ddpg", "etgl-paper", OURS_ENV),
+        ours(
+            "etgl-hover",
+            "ETGL-DDPG",
+            "etgl",
+            "default",
+            "quad-target-hover",
+        ),
         cell("pid", "cascaded PID (true state)", "pid", "none"),
         fixed_n(5),
         fixed_n(3),
@@ -592,8 +619,10 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     if !ctx.cell.is_baseline() {
         training_metrics(&eps, &mut ev.metrics);
     }
-    let paper_env = QuadTargetEnv::paper();
-    let mut noisy = QuadTargetConfig::default();
+    let task = QuadTargetConfig::named(&ctx.cell.env)
+        .ok_or_else(|| Error::run(dir, format!("`{}` is no quad-target variant", ctx.cell.env)))?;
+    let paper_env = QuadTargetEnv::new(task).map_err(|e| Error::run(dir, e))?;
+    let mut noisy = task;
     noisy.start_position_noise = EVAL_POSITION_NOISE;
     noisy.start_attitude_noise = EVAL_ATTITUDE_NOISE;
     let held_out = QuadTargetEnv::new(noisy).map_err(|e| Error::run(dir, e))?;

@@ -137,7 +137,7 @@ pub use interface::{
     VelocityInterface, VelocityLimits,
 };
 pub use params::{Layout, QuadParams, crazyflie2, seed_quadcopter};
-pub use target::{QuadTargetConfig, QuadTargetEnv, normalize_rotor_speeds};
+pub use target::{QuadTargetConfig, QuadTargetEnv, RotorMapping, normalize_rotor_speeds};
 
 /// Names of the envs this crate provides (for a CLI registry).
 pub const ENV_NAMES: [&str; 2] = ["quad-target", "quad-hover-crazyflie"];

@@ -5,7 +5,9 @@
 //!   (36 values). After a reset the initial state fills all three slots; after a crash
 //!   in the middle of a repeat the crashed state fills the remaining slots.
 //! - Action: four rotor speeds in [0, 900], given in `[-1, 1]^4` and rescaled
-//!   `ω = ω_min + (a + 1)/2·(ω_max − ω_min)`.
+//!   `ω = ω_min + (a + 1)/2·(ω_max − ω_min)` (the paper), or, with
+//!   [`QuadTargetConfig::around_hover`] (`quad-target-hover`, ours),
+//!   `ω = ω_hover·(1 + 0.1·a)` ([`RotorMapping`]).
 //! - Reward (eq. 31–35), at the state after the agent step: `d = ‖p − p*‖`,
 //!   `a = ‖(φ, θ, ψ)‖`, `R = tanh(1 − (0.004·d² + 0.008·a))`; a crash (z < 0.15 m, or
 //!   |φ| or |θ| > π/3, checked after every physics step) terminates with −100.
@@ -75,6 +77,14 @@ pub struct QuadTargetConfig {
     pub success_window: f64,
     /// Actions outside `[-1, 1]`: rejected (default) or clipped.
     pub action_policy: CommandPolicy,
+    /// How an action becomes rotor speeds. Default [`RotorMapping::Range`] (paper).
+    #[serde(default)]
+    pub rotor_mapping: RotorMapping,
+    /// Append the body rates `(p, q, r)` (rad/s) to each of the stacked states, 15 values per
+    /// slot instead of eq. 29's 12. Default false (paper: the rates are only visible as
+    /// differences of the Euler sines between slots 10 ms apart).
+    #[serde(default)]
+    pub observe_body_rates: bool,
 }
 
 impl Default for QuadTargetConfig {
@@ -96,12 +106,57 @@ impl Default for QuadTargetConfig {
             success_radius: 0.5,
             success_window: 3.0,
             action_policy: CommandPolicy::Reject,
+            rotor_mapping: RotorMapping::Range,
+            observe_body_rates: false,
         }
     }
 }
 
 impl QuadTargetConfig {
+    /// The paper's task with rotor speeds around hover, `ω = ω_hover·(1 + 0.1·a)` (ours; see
+    /// [`RotorMapping`]): thrust from 0.81 to 1.21 times the weight, so that the 9 m climb
+    /// takes about 4 s at full authority.
+    pub fn around_hover() -> Self {
+        Self {
+            rotor_mapping: RotorMapping::AroundHover { authority: 0.1 },
+            ..Self::default()
+        }
+    }
+
+    /// The registered variants of the task, by env name: `quad-target` (the paper),
+    /// `quad-target-hover` ([`QuadTargetConfig::around_hover`]) and
+    /// `quad-target-hover-rates` (that, with the body rates observed).
+    pub fn named(name: &str) -> Option<Self> {
+        match name {
+            "quad-target" => Some(Self::default()),
+            "quad-target-hover" => Some(Self::around_hover()),
+            "quad-target-hover-rates" => Some(Self::around_hover().with_body_rates(true)),
+            _ => None,
+        }
+    }
+
+    /// The same config with the body rates observed (see
+    /// [`QuadTargetConfig::observe_body_rates`]).
+    pub fn with_body_rates(mut self, observe: bool) -> Self {
+        self.observe_body_rates = observe;
+        self
+    }
+
+    /// Values per stacked state: 12 (eq. 29), or 15 with the body rates.
+    pub fn slot_len(&self) -> usize {
+        if self.observe_body_rates { 15 } else { 12 }
+    }
+
+    /// The same config with another rotor mapping.
+    pub fn with_rotor_mapping(mut self, mapping: RotorMapping) -> Self {
+        self.rotor_mapping = mapping;
+        self
+    }
+}
+
+impl QuadTargetConfig {
     fn validate(&self) -> Result<(), QuadError> {
+        self.rotor_mapping.validate()?;
         let finite_non_negative = [
             ("episode_seconds", self.episode_seconds),
             ("start_position_noise", self.start_position_noise),
@@ -177,11 +232,84 @@ impl QuadTargetConfig {
     }
 }
 
-/// Converts a normalized action into rotor speeds, validating it.
+/// How a normalized action `a ∈ [-1, 1]` becomes a rotor speed.
+///
+/// The paper spans the whole speed range, so that `a = 0` asks for half the top speed: on the
+/// seed quadcopter (thrust-to-weight 7.9 at 900) hover is at `a ≈ −0.29` and a one-motor
+/// deviation of 0.1 tilts the drone at about 90 rad/s². [`RotorMapping::AroundHover`] is the
+/// parameterization of gym-pybullet-drones' `ActionType.RPM` (`ω = ω_hover·(1 + 0.05·a)`):
+/// `a = 0` hovers and the authority bounds what an exploring actor can do.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub enum RotorMapping {
+    /// `ω = ω_min + (a + 1)/2·(ω_max − ω_min)` (the paper).
+    #[default]
+    Range,
+    /// `ω = ω_hover·(1 + authority·a)`, clamped to `[ω_min, ω_max]` (ours, after
+    /// gym-pybullet-drones, which uses `authority = 0.05`).
+    AroundHover {
+        /// Largest relative deviation from the hover speed, in `(0, 1]`.
+        authority: f64,
+    },
+}
+
+impl RotorMapping {
+    /// The rotor speed for the normalized action `a` (assumed in `[-1, 1]`).
+    pub fn speed(&self, a: f64, params: &QuadParams) -> f64 {
+        match *self {
+            Self::Range => {
+                params.omega_min + 0.5 * (a + 1.0) * (params.omega_max - params.omega_min)
+            }
+            Self::AroundHover { authority } => (params.hover_omega() * (1.0 + authority * a))
+                .clamp(params.omega_min, params.omega_max),
+        }
+    }
+
+    /// The normalized action in `[-1, 1]` that asks for rotor speed `omega` (the inverse of
+    /// [`RotorMapping::speed`], clamped), for controllers that act on a rotor-speed task.
+    pub fn normalize(&self, omega: f64, params: &QuadParams) -> f32 {
+        let a = match *self {
+            Self::Range => {
+                2.0 * (omega - params.omega_min) / (params.omega_max - params.omega_min) - 1.0
+            }
+            Self::AroundHover { authority } => (omega / params.hover_omega() - 1.0) / authority,
+        };
+        a.clamp(-1.0, 1.0) as f32
+    }
+
+    fn validate(&self) -> Result<(), QuadError> {
+        match *self {
+            Self::Range => Ok(()),
+            Self::AroundHover { authority } => {
+                if authority.is_finite() && authority > 0.0 && authority <= 1.0 {
+                    Ok(())
+                } else {
+                    Err(QuadError::InvalidParam {
+                        name: "rotor_mapping.authority",
+                        value: authority,
+                        reason: "must be in (0, 1]",
+                    })
+                }
+            }
+        }
+    }
+}
+
+/// Converts a normalized action into rotor speeds with the paper's full-range mapping,
+/// validating it.
 pub(crate) fn rotor_command(
     action: &[f32],
     params: &QuadParams,
     policy: CommandPolicy,
+) -> Result<[f64; 4], EnvError> {
+    mapped_rotor_command(action, params, policy, RotorMapping::Range)
+}
+
+/// Converts a normalized action into rotor speeds with `mapping`, validating it.
+pub(crate) fn mapped_rotor_command(
+    action: &[f32],
+    params: &QuadParams,
+    policy: CommandPolicy,
+    mapping: RotorMapping,
 ) -> Result<[f64; 4], EnvError> {
     if action.len() != 4 {
         return Err(EnvError::ActionShape {
@@ -207,18 +335,15 @@ pub(crate) fn rotor_command(
                 high: 1.0,
             });
         };
-        *o = params.omega_min + 0.5 * (v + 1.0) * (params.omega_max - params.omega_min);
+        *o = mapping.speed(v, params);
     }
     Ok(out)
 }
 
-/// The normalized action in `[-1, 1]` for rotor speeds `omega` (the inverse of the env's
-/// rescaling), for controllers that act on a rotor-speed task.
+/// The normalized action in `[-1, 1]` for rotor speeds `omega` under the paper's full-range
+/// mapping ([`RotorMapping::Range`]), for controllers that act on a rotor-speed task.
 pub fn normalize_rotor_speeds(omega: &[f64; 4], params: &QuadParams) -> [f32; 4] {
-    omega.map(|w| {
-        let a = 2.0 * (w - params.omega_min) / (params.omega_max - params.omega_min) - 1.0;
-        a.clamp(-1.0, 1.0) as f32
-    })
+    omega.map(|w| RotorMapping::Range.normalize(w, params))
 }
 
 /// `(sin φ, cos φ, sin θ, cos θ, sin ψ, cos ψ)` of the Z-Y-X Euler angles, read off the
@@ -258,7 +383,8 @@ pub fn euler_sin_cos(attitude: &UnitQuaternion<f64>) -> [f64; 6] {
     }
 }
 
-/// The eq. 29 state vector; returns the Euler sines and cosines it used.
+/// The eq. 29 state vector, then the body rates if `out` has room for them; returns the
+/// Euler sines and cosines it used.
 fn eq29(s: &QuadState, out: &mut [f32]) -> [f64; 6] {
     let t = euler_sin_cos(&s.attitude);
     let vals = [
@@ -277,6 +403,9 @@ fn eq29(s: &QuadState, out: &mut [f32]) -> [f64; 6] {
     ];
     for (o, v) in out.iter_mut().zip(vals) {
         *o = v as f32;
+    }
+    for (o, v) in out.iter_mut().skip(12).zip(s.body_rates.iter()) {
+        *o = *v as f32;
     }
     t
 }
@@ -300,7 +429,8 @@ pub struct QuadTargetEnv {
     /// Physics step index of the last state with `d ≥ success_radius` (1-based; 0 = none).
     last_far: usize,
     sum_sq: f64,
-    last_obs: [f32; 12],
+    /// The last state's slot (12 or 15 values, [`QuadTargetConfig::slot_len`]).
+    last_obs: Vec<f32>,
     cos_crash_tilt: f64,
 }
 
@@ -313,13 +443,16 @@ impl QuadTargetEnv {
         let max_agent_steps = (config.episode_seconds / agent_dt).round().max(1.0) as usize;
         let window = (config.success_window / config.dt).round().max(1.0) as usize;
         let inf = f64::INFINITY;
-        let mut low = Vec::with_capacity(12 * config.action_repeat);
-        let mut high = Vec::with_capacity(12 * config.action_repeat);
+        let slot = config.slot_len();
+        let mut low = Vec::with_capacity(slot * config.action_repeat);
+        let mut high = Vec::with_capacity(slot * config.action_repeat);
         for _ in 0..config.action_repeat {
             low.extend([
                 -inf, -inf, -inf, -1.0, -1.0, -1.0, -1.0, -1.0, -1.0, -inf, -inf, -inf,
             ]);
             high.extend([inf, inf, inf, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, inf, inf, inf]);
+            low.resize(low.len() + slot - 12, -inf);
+            high.resize(high.len() + slot - 12, inf);
         }
         let obs_space =
             Space::Box(
@@ -351,7 +484,7 @@ impl QuadTargetEnv {
             window: vec![0.0; window],
             last_far: 0,
             sum_sq: 0.0,
-            last_obs: [0.0; 12],
+            last_obs: vec![0.0; slot],
             cos_crash_tilt: config.crash_tilt.cos(),
         })
     }
@@ -389,6 +522,13 @@ impl QuadTargetEnv {
     /// Agent steps per episode.
     pub fn max_episode_steps(&self) -> usize {
         self.max_agent_steps
+    }
+
+    /// The normalized action that asks for rotor speeds `omega` under this env's
+    /// [`RotorMapping`] (clamped to `[-1, 1]`), for controllers such as the PID.
+    pub fn normalize_rotor_speeds(&self, omega: &[f64; 4]) -> [f32; 4] {
+        let c = &self.config;
+        omega.map(|w| c.rotor_mapping.normalize(w, &c.params))
     }
 
     /// Agent steps taken in the current episode (0 right after a reset).
@@ -475,7 +615,7 @@ impl Env for QuadTargetEnv {
         self.sum_sq = 0.0;
         self.window.iter_mut().for_each(|v| *v = 0.0);
         eq29(&self.state, &mut self.last_obs);
-        let mut obs = Vec::with_capacity(12 * self.config.action_repeat);
+        let mut obs = Vec::with_capacity(self.last_obs.len() * self.config.action_repeat);
         for _ in 0..self.config.action_repeat {
             obs.extend_from_slice(&self.last_obs);
         }
@@ -487,9 +627,11 @@ impl Env for QuadTargetEnv {
         if !self.live {
             return Err(EnvError::NeedsReset);
         }
-        let cmd = rotor_command(action, &self.config.params, self.config.action_policy)?;
+        let c = &self.config;
+        let cmd = mapped_rotor_command(action, &c.params, c.action_policy, c.rotor_mapping)?;
         let repeat = self.config.action_repeat;
-        let mut obs = vec![0.0f32; 12 * repeat];
+        let slot = self.last_obs.len();
+        let mut obs = vec![0.0f32; slot * repeat];
         let mut crashed = false;
         let mut diverged = false;
         for k in 0..repeat {
@@ -508,7 +650,7 @@ impl Env for QuadTargetEnv {
                     }
                 }
             }
-            obs[12 * k..12 * (k + 1)].copy_from_slice(&self.last_obs);
+            obs[slot * k..slot * (k + 1)].copy_from_slice(&self.last_obs);
         }
         self.agent_steps += 1;
         let c = &self.config;

@@ -4,7 +4,8 @@ use kestrel_core::{Env, EnvError, Info, check_env};
 use kestrel_quad::target::{CRASHED, EPISODE_RMSE, TRACKING_ERROR, TRACKING_RMSE};
 use kestrel_quad::{
     CommandPolicy, CrazyflieHoverEnv, HoverConfig, QuadSim, QuadState, QuadTargetConfig,
-    QuadTargetEnv, SimConfig, evaluate_pid_on_hover, evaluate_pid_on_target, seed_quadcopter,
+    QuadTargetEnv, RotorMapping, SimConfig, evaluate_pid_on_hover, evaluate_pid_on_target,
+    seed_quadcopter,
 };
 use nalgebra::Vector3;
 
@@ -18,6 +19,87 @@ fn both_tasks_pass_check_env() {
     c.start_position_noise = 0.3;
     c.start_attitude_noise = 0.1;
     check_env(&mut QuadTargetEnv::new(c).unwrap(), 3).unwrap();
+    check_env(
+        &mut QuadTargetEnv::new(QuadTargetConfig::around_hover()).unwrap(),
+        4,
+    )
+    .unwrap();
+}
+
+#[test]
+fn around_hover_zero_action_hovers_and_full_authority_is_the_stated_thrust() {
+    let params = seed_quadcopter();
+    // ω_hover = √(m·g / 4k_t) = √(1.25·9.81 / (4·2.98e-5)) = 320.73.
+    let w_h = (1.25f64 * 9.81 / (4.0 * 2.98e-5)).sqrt();
+    let m = RotorMapping::AroundHover { authority: 0.1 };
+    assert!((m.speed(0.0, &params) - w_h).abs() < 1e-9);
+    assert!((m.speed(1.0, &params) - 1.1 * w_h).abs() < 1e-9);
+    assert!((m.speed(-0.5, &params) - 0.95 * w_h).abs() < 1e-9);
+    // The paper's mapping puts hover at 2·320.73/900 − 1 = −0.2873.
+    let a_h = RotorMapping::Range.normalize(w_h, &params);
+    assert!((f64::from(a_h) + 0.28727).abs() < 1e-4, "{a_h}");
+    for a in [-1.0f32, -0.3, 0.0, 0.7, 1.0] {
+        for mapping in [m, RotorMapping::Range] {
+            let back = mapping.normalize(mapping.speed(f64::from(a), &params), &params);
+            assert!((back - a).abs() < 1e-6, "{mapping:?} {a} -> {back}");
+        }
+    }
+    // Zero action: thrust equals the weight, no torque, so the drone stays at its start
+    // for the whole episode and the episode ends truncated, not crashed.
+    let mut env = QuadTargetEnv::new(QuadTargetConfig::around_hover()).unwrap();
+    env.reset(Some(0)).unwrap();
+    let last = loop {
+        let s = env.step(&vec![0.0; 4]).unwrap();
+        if s.done() {
+            break s;
+        }
+    };
+    assert!(last.truncated && !last.terminated);
+    assert!((env.state().position - Vector3::new(0.0, 0.0, 1.0)).norm() < 1e-6);
+    // Full authority on all four: thrust 1.21 mg, so a_z = 0.21·g less drag; after 1 s
+    // (33 agent steps of 30 ms = 0.99 s) z − 1 ≈ ½·0.21·9.81·0.99² = 1.01 m without drag;
+    // the drag (0.15/1.25 = 0.12 per s) takes about 4% off that.
+    env.reset(Some(0)).unwrap();
+    for _ in 0..33 {
+        env.step(&vec![1.0; 4]).unwrap();
+    }
+    let dz = env.state().position.z - 1.0;
+    let no_drag = 0.5 * 0.21 * 9.81 * 0.99f64.powi(2);
+    assert!(dz < no_drag && dz > 0.9 * no_drag, "{dz} vs {no_drag}");
+}
+
+#[test]
+fn body_rates_are_appended_to_each_stacked_state() {
+    let mut plain = QuadTargetEnv::paper();
+    let mut rates = QuadTargetEnv::new(QuadTargetConfig::default().with_body_rates(true)).unwrap();
+    assert_eq!(rates.observation_space().flat_dim(), 45);
+    check_env(&mut rates, 5).unwrap();
+    let (o, _) = rates.reset(Some(0)).unwrap();
+    plain.reset(Some(0)).unwrap();
+    assert_eq!(o.len(), 45);
+    assert!(o[12..15].iter().all(|&w| w == 0.0), "at rest: {o:?}");
+    // A roll differential (rotor 2 fast, rotor 4 slow) spins the drone about x: the rates
+    // of each slot are the simulator's, and the rest of the slot is eq. 29's.
+    let a = vec![-0.2, 0.0, -0.2, -0.4];
+    let p = plain.step(&a).unwrap();
+    let r = rates.step(&a).unwrap();
+    for k in 0..3 {
+        assert_eq!(r.obs[15 * k..15 * k + 12], p.obs[12 * k..12 * k + 12]);
+    }
+    let w = rates.state().body_rates;
+    close(&r.obs[42..45], &[w.x as f32, w.y as f32, w.z as f32]);
+    assert!(w.x.abs() > 0.1, "{w:?}");
+    assert_eq!(r.reward, p.reward);
+}
+
+#[test]
+fn around_hover_authority_is_validated() {
+    for bad in [0.0, -0.1, 1.5, f64::NAN] {
+        let c = QuadTargetConfig::default()
+            .with_rotor_mapping(RotorMapping::AroundHover { authority: bad });
+        let err = QuadTargetEnv::new(c).unwrap_err().to_string();
+        assert!(err.contains("authority"), "{err}");
+    }
 }
 
 fn eq29(s: &QuadState) -> [f32; 12] {
