@@ -222,6 +222,11 @@ pub fn envs() -> Vec<EnvEntry> {
             make: quad_target,
         },
         EnvEntry {
+            name: "quad-target-hover-rates-linear",
+            description: "quad-target-hover-rates with 0.05 d subtracted from the reward (ours)",
+            make: quad_target,
+        },
+        EnvEntry {
             name: "quad-hover-crazyflie",
             description: "Crazyflie 2.x hover and position task, normalized RPM actions",
             make: |_| Ok(continuous(kestrel_quad::CrazyflieHoverEnv::standard())),

@@ -444,9 +444,9 @@ pub fn paper() -> Paper {
             after hundreds of episodes).",
         full_note: "150 000 env steps per run, 5 seeds, 100 held-out starts. The paper trains \
             3000 episodes of up to 500 steps (up to 1.5 M steps) per run; a full protocol for \
-            the 10 trained cells would take some 40 core-hours here (about 250 env steps per \
-            second with 400-300 networks on one core; SD3 about 20 times slower), against the \
-            issue's budget of 8. The \
+            the 10 trained cells would take over 20 core-hours here (about 800 env steps per \
+            second with 400-300 networks on a quiet core; SD3 about 20 times slower), against \
+            the issue's budget of 8. The \
             step budget covers the paper's convergence points in episodes only if the early \
             episodes are short (a crash within 15 steps is the rule before an agent learns to \
             fly): the `training episodes` row gives the count each run reached.",
@@ -713,6 +713,35 @@ mod tests {
 
     fn ep(i: u64, success: bool) -> EpisodeRecord {
         EpisodeRecord::new(i, i, 0.0, 10, Some(success), 0.0)
+    }
+
+    /// Every quad-target cell names a variant the evaluation can rebuild, and the registry's
+    /// env of that name is the same task (the same observation and first reward).
+    #[test]
+    fn every_target_cell_env_is_a_named_variant() {
+        let p = paper();
+        let mut seen = 0;
+        for c in p.cells.iter().filter(|c| c.env != HOVER_ENV) {
+            let config = QuadTargetConfig::named(&c.env)
+                .unwrap_or_else(|| panic!("{}: `{}` has no config", c.id, c.env));
+            let mut direct = QuadTargetEnv::new(config).unwrap();
+            let crate::registry::AnyEnv::Continuous(mut reg) =
+                crate::registry::make_env(&c.env).unwrap()
+            else {
+                panic!("{} is not continuous", c.env);
+            };
+            let (a, _) = direct.reset(Some(3)).unwrap();
+            let (b, _) = reg.reset(Some(3)).unwrap();
+            assert_eq!(a, b, "{}", c.env);
+            let act = vec![0.1f32, -0.2, 0.3, 0.0];
+            assert_eq!(
+                direct.step(&act).unwrap().reward,
+                reg.step(&act).unwrap().reward
+            );
+            seen += usize::from(c.env != ENV);
+        }
+        assert_eq!(seen, 3, "the etgl-ours, ddpg-ours and etgl-hover cells");
+        assert!(QuadTargetConfig::named("quad-target-nope").is_none());
     }
 
     /// The convergence episode of hand-made logs, found by hand.

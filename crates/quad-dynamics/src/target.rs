@@ -69,6 +69,13 @@ pub struct QuadTargetConfig {
     pub crash_reward: f64,
     /// Weight of `d²` in the penalty. Default 0.004 (paper).
     pub distance_weight: f64,
+    /// Weight `w` of a linear distance term subtracted from the paper's reward,
+    /// `R = tanh(1 − (0.004·d² + 0.008·a)) − w·d`. Default 0 (paper). The paper's reward
+    /// changes by less than 0.003 per step between 0 and 1 m from the target, so nothing in
+    /// it asks for the 0.2 m the paper reports; `w` gives the last metre the same pull as the
+    /// first (ours).
+    #[serde(default)]
+    pub linear_distance_weight: f64,
     /// Weight of `‖(φ, θ, ψ)‖` in the penalty. Default 0.008 (paper).
     pub angle_weight: f64,
     /// Success radius (m). Default 0.5 (ours; the paper does not define success).
@@ -102,6 +109,7 @@ impl Default for QuadTargetConfig {
             crash_tilt: std::f64::consts::FRAC_PI_3,
             crash_reward: -100.0,
             distance_weight: 0.004,
+            linear_distance_weight: 0.0,
             angle_weight: 0.008,
             success_radius: 0.5,
             success_window: 3.0,
@@ -131,6 +139,11 @@ impl QuadTargetConfig {
             "quad-target" => Some(Self::default()),
             "quad-target-hover" => Some(Self::around_hover()),
             "quad-target-hover-rates" => Some(Self::around_hover().with_body_rates(true)),
+            "quad-target-hover-rates-linear" => {
+                let mut c = Self::around_hover().with_body_rates(true);
+                c.linear_distance_weight = 0.05;
+                Some(c)
+            }
             _ => None,
         }
     }
@@ -163,6 +176,7 @@ impl QuadTargetConfig {
             ("start_attitude_noise", self.start_attitude_noise),
             ("crash_tilt", self.crash_tilt),
             ("distance_weight", self.distance_weight),
+            ("linear_distance_weight", self.linear_distance_weight),
             ("angle_weight", self.angle_weight),
             ("success_radius", self.success_radius),
             ("success_window", self.success_window),
@@ -661,6 +675,7 @@ impl Env for QuadTargetEnv {
             let (phi, theta, psi) = self.state.euler_angles();
             let a = (phi * phi + theta * theta + psi * psi).sqrt();
             (1.0 - (c.distance_weight * d * d + c.angle_weight * a)).tanh()
+                - c.linear_distance_weight * d
         };
         let truncated = !crashed && self.agent_steps >= self.max_agent_steps;
         let mut info = Info::new().with(TRACKING_ERROR, d);
