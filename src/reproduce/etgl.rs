@@ -32,7 +32,8 @@
 //!   are on this task: the whole-episode RMSE is dominated by the 9 m climb;
 //! - **held-out starts**: `instances` episodes with the start perturbed by ±0.5 m per axis and
 //!   ±10° in roll, pitch and yaw (reset seeds from [`EVAL_SEED`], used by no training run and
-//!   no tuning): success and both RMSEs.
+//!   no tuning): success, both RMSEs, and the share of flights that last the whole 15 s
+//!   without a crash (what a learner that flies but misses the target still achieves).
 //!
 //! Figures: the greedy flight from the paper's start as xz, yz and xy projections
 //! (`trajectory.svg`/`.png`, and its positions in `trajectory.csv`), for the cell's median
@@ -48,7 +49,7 @@ use std::fmt::Write as _;
 use kestrel_core::Env;
 use kestrel_core::harness::EpisodeRecord;
 use kestrel_quad::baseline::PidAgent;
-use kestrel_quad::target::{EPISODE_RMSE, TRACKING_RMSE};
+use kestrel_quad::target::{CRASHED, EPISODE_RMSE, TRACKING_RMSE};
 use kestrel_quad::{CrazyflieHoverEnv, QuadTargetConfig, QuadTargetEnv};
 
 use super::episodes::{self, EpisodeCurve, EpisodeQuantity};
@@ -413,6 +414,12 @@ pub fn paper() -> Paper {
                 true,
             ),
             m(
+                "eval_no_crash",
+                "flown the whole 15 s, held-out starts",
+                Unit::Percent,
+                true,
+            ),
+            m(
                 "eval_rmse_last3s",
                 "RMSE, last 3 s, held-out starts",
                 Unit::Metres,
@@ -513,6 +520,7 @@ pub fn training_metrics(eps: &[EpisodeRecord], m: &mut BTreeMap<String, f64>) {
 /// One greedy episode: its outcome and the positions after each agent step.
 struct Flight {
     success: bool,
+    crashed: bool,
     rmse_last3s: f64,
     rmse_episode: f64,
     steps: usize,
@@ -549,6 +557,7 @@ fn fly(env: &mut QuadTargetEnv, seed: u64, act: &mut Pilot<'_>) -> Result<Flight
             let get = |k| st.info.get(k).unwrap_or(f64::NAN);
             return Ok(Flight {
                 success: st.info.success() == Some(true),
+                crashed: st.info.flag(CRASHED) == Some(true),
                 rmse_last3s: get(TRACKING_RMSE),
                 rmse_episode: get(EPISODE_RMSE),
                 steps: path.len() - 1,
@@ -672,20 +681,22 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
 
     // Held-out starts.
     let mut env = held_out;
-    let mut csv = String::from("instance,seed,success,rmse_last3s,rmse_episode,steps\n");
-    let (mut ok, mut r3, mut re) = (0usize, Vec::new(), Vec::new());
+    let mut csv = String::from("instance,seed,success,rmse_last3s,rmse_episode,steps,crashed\n");
+    let (mut ok, mut up, mut r3, mut re) = (0usize, 0usize, Vec::new(), Vec::new());
     for k in 0..ctx.instances {
         let seed = ctx.seed + 1 + k as u64;
         let f = fly(&mut env, seed, &mut *act).map_err(|e| Error::run(dir, e))?;
         let _ = writeln!(
             csv,
-            "{k},{seed},{},{},{},{}",
+            "{k},{seed},{},{},{},{},{}",
             u8::from(f.success),
             f.rmse_last3s,
             f.rmse_episode,
-            f.steps
+            f.steps,
+            u8::from(f.crashed)
         );
         ok += usize::from(f.success);
+        up += usize::from(!f.crashed);
         r3.push(f.rmse_last3s);
         re.push(f.rmse_episode);
     }
@@ -695,6 +706,8 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     if ctx.instances > 0 {
         ev.metrics
             .insert("eval_success".into(), ok as f64 / ctx.instances as f64);
+        ev.metrics
+            .insert("eval_no_crash".into(), up as f64 / ctx.instances as f64);
         ev.metrics
             .insert("eval_rmse_last3s".into(), kestrel_core::stats::mean(&r3));
         ev.metrics

@@ -93,6 +93,27 @@ fn body_rates_are_appended_to_each_stacked_state() {
 }
 
 #[test]
+fn the_linear_distance_term_subtracts_w_times_the_distance() {
+    let mut paper = QuadTargetEnv::new(QuadTargetConfig::around_hover()).unwrap();
+    let mut c = QuadTargetConfig::around_hover();
+    c.linear_distance_weight = 0.05;
+    let mut linear = QuadTargetEnv::new(c).unwrap();
+    paper.reset(Some(1)).unwrap();
+    linear.reset(Some(1)).unwrap();
+    for t in 0..60 {
+        let a = vec![0.5, 0.5, 0.5, 0.5 - 0.01 * (t % 3) as f32];
+        let (p, l) = (paper.step(&a).unwrap(), linear.step(&a).unwrap());
+        let d = p.info.get(TRACKING_ERROR).unwrap();
+        // The start is 9 m below the target: the climb brings d down from 9.
+        assert!(d > 0.0 && d < 9.0);
+        assert!((p.reward - l.reward - 0.05 * d).abs() < 1e-12, "step {t}");
+        assert_eq!(p.obs, l.obs);
+    }
+    c.linear_distance_weight = -1.0;
+    assert!(QuadTargetEnv::new(c).is_err());
+}
+
+#[test]
 fn around_hover_authority_is_validated() {
     for bad in [0.0, -0.1, 1.5, f64::NAN] {
         let c = QuadTargetConfig::default()
