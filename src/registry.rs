@@ -181,11 +181,9 @@ where
 
 /// A `quad-target` variant by name ([`kestrel_quad::QuadTargetConfig::named`]).
 fn quad_target(name: &str) -> Result<AnyEnv, EnvError> {
-    let config = kestrel_quad::QuadTargetConfig::named(name)
-        .ok_or_else(|| EnvError::Config(format!("no quad-target variant {name}")))?;
-    kestrel_quad::QuadTargetEnv::new(config)
-        .map(continuous)
-        .map_err(EnvError::from)
+    kestrel_quad::make_env(name)
+        .map(AnyEnv::Continuous)
+        .ok_or_else(|| EnvError::Config(format!("no quad-target variant {name}")))
 }
 
 /// Every registered env, in display order.

@@ -8,6 +8,9 @@
 //! | env | module | what |
 //! |---|---|---|
 //! | `quad-target` | [`target`] | docs/papers.md §2 (ETGL comparison): climb from (0, 0, 1) to (0, 0, 10) with rotor-speed actions |
+//! | `quad-target-hover` | [`target`] | the same with rotor speeds around hover, `ω_hover·(1 + 0.1·a)` (ours, [`RotorMapping`]) |
+//! | `quad-target-hover-rates` | [`target`] | that, with the body rates in each stacked state (45-D, ours) |
+//! | `quad-target-hover-rates-linear` | [`target`] | that, with `0.05·d` subtracted from the reward (ours) |
 //! | `quad-hover-crazyflie` | [`hover`] | Crazyflie 2.x hover from random states, normalized RPM actions |
 //!
 //! ```
@@ -140,19 +143,29 @@ pub use params::{Layout, QuadParams, crazyflie2, seed_quadcopter};
 pub use target::{QuadTargetConfig, QuadTargetEnv, RotorMapping, normalize_rotor_speeds};
 
 /// Names of the envs this crate provides (for a CLI registry).
-pub const ENV_NAMES: [&str; 2] = ["quad-target", "quad-hover-crazyflie"];
+pub const ENV_NAMES: [&str; 5] = [
+    "quad-target",
+    "quad-target-hover",
+    "quad-target-hover-rates",
+    "quad-target-hover-rates-linear",
+    "quad-hover-crazyflie",
+];
 
 /// The env called `name` with its default config, boxed, or `None` for an unknown name.
 ///
 /// ```
 /// let env = kestrel_quad::make_env("quad-target").unwrap();
 /// assert_eq!(env.observation_space().flat_dim(), 36);
+/// let rates = kestrel_quad::make_env("quad-target-hover-rates").unwrap();
+/// assert_eq!(rates.observation_space().flat_dim(), 45);
 /// assert!(kestrel_quad::make_env("cartpole").is_none());
 /// ```
 pub fn make_env(name: &str) -> Option<kestrel_core::DynContinuousEnv> {
-    match name {
-        "quad-target" => Some(Box::new(QuadTargetEnv::paper())),
-        "quad-hover-crazyflie" => Some(Box::new(CrazyflieHoverEnv::standard())),
-        _ => None,
+    if name == "quad-hover-crazyflie" {
+        return Some(Box::new(CrazyflieHoverEnv::standard()));
     }
+    let config = QuadTargetConfig::named(name)?;
+    Some(Box::new(
+        QuadTargetEnv::new(config).expect("the named configs are valid"),
+    ))
 }

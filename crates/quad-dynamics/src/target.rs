@@ -132,8 +132,9 @@ impl QuadTargetConfig {
     }
 
     /// The registered variants of the task, by env name: `quad-target` (the paper),
-    /// `quad-target-hover` ([`QuadTargetConfig::around_hover`]) and
-    /// `quad-target-hover-rates` (that, with the body rates observed).
+    /// `quad-target-hover` ([`QuadTargetConfig::around_hover`]), `quad-target-hover-rates`
+    /// (that, with the body rates observed) and `quad-target-hover-rates-linear` (that, with
+    /// `linear_distance_weight = 0.05`); `None` for any other name.
     pub fn named(name: &str) -> Option<Self> {
         match name {
             "quad-target" => Some(Self::default()),

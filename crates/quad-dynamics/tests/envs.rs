@@ -27,6 +27,17 @@ fn both_tasks_pass_check_env() {
 }
 
 #[test]
+fn every_named_env_builds_and_passes_check_env() {
+    for name in kestrel_quad::ENV_NAMES {
+        let mut env = kestrel_quad::make_env(name).unwrap_or_else(|| panic!("{name}"));
+        check_env(&mut env, 0).unwrap_or_else(|e| panic!("{name}: {e}"));
+        if name != "quad-hover-crazyflie" {
+            assert!(QuadTargetConfig::named(name).is_some(), "{name}");
+        }
+    }
+}
+
+#[test]
 fn around_hover_zero_action_hovers_and_full_authority_is_the_stated_thrust() {
     let params = seed_quadcopter();
     // ω_hover = √(m·g / 4k_t) = √(1.25·9.81 / (4·2.98e-5)) = 320.73.
