@@ -166,6 +166,17 @@ fn a_sigkilled_reproduce_finishes_on_rerun_with_the_uninterrupted_weights() {
         j["metrics"].clone()
     };
     assert_eq!(m(&run_dir), m(&full.join("kinodynamic/s2-3d/seed-100")));
+    // The training time is the whole run's: at least the wall time its last checkpoint
+    // recorded (the killed part plus the resumed one), not only the resumed part.
+    let j: serde_json::Value = serde_json::from_str(&text(&run_dir.join("metrics.json"))).unwrap();
+    let recorded = kestrel_core::checkpoint::RunEnvelope::read(&run_dir)
+        .unwrap()
+        .wall_time();
+    let train_seconds = j["train_seconds"].as_f64().unwrap();
+    assert!(
+        train_seconds >= recorded && recorded > 0.0,
+        "train_seconds {train_seconds} < the checkpoint's {recorded}"
+    );
 }
 
 #[test]

@@ -308,6 +308,42 @@ pub fn paper() -> Paper {
             t3,
             "full ETGL-DDPG, convergence",
         ),
+        // The same rows against the paper's learners on our interface.
+        claim(
+            "etgl-ours",
+            "final_success",
+            0.984,
+            t2,
+            "ETGL-DDPG, success, against our interface",
+        ),
+        claim(
+            "etgl-ours",
+            "rmse_last3s",
+            0.206,
+            t2w,
+            "ETGL-DDPG, RMSE vs our interface's last 3 s",
+        ),
+        claim(
+            "etgl-ours",
+            "converged_episode",
+            380.0,
+            t3,
+            "ETGL-DDPG, convergence, against our interface",
+        ),
+        claim(
+            "ddpg-ours",
+            "final_success",
+            0.0,
+            t2,
+            "DDPG, success, against our interface",
+        ),
+        claim(
+            "ddpg-ours",
+            "rmse_last3s",
+            1.138,
+            t2w,
+            "DDPG, RMSE vs our interface's last 3 s",
+        ),
         claim(
             "ablation-fixed5",
             "final_success",

@@ -111,7 +111,8 @@ pub struct RunMetrics {
     pub evaluation: Evaluation,
     /// Env steps trained.
     pub steps: u64,
-    /// Training wall time in seconds (not part of any table).
+    /// Training wall time in seconds, over every session of a resumed run (not part of any
+    /// table).
     pub train_seconds: f64,
     /// Evaluation wall time in seconds.
     pub eval_seconds: f64,
@@ -365,10 +366,15 @@ pub fn run_job(job: &Job, progress: &mut JobProgress<'_>) -> Result<(Status, Run
         source,
     };
     let t0 = Instant::now();
+    // The training wall time before this call: a resumed run counts what its checkpoint
+    // recorded, so that `train_seconds` is the whole run's however often it was stopped.
+    let mut before = 0.0;
     let (status, mut policy) = if cell.is_baseline() {
         (Status::Baseline, None)
     } else {
         let status = if has_checkpoint(dir, &cell.algo) {
+            before =
+                kestrel_core::checkpoint::RunEnvelope::read(dir).map_or(0.0, |e| e.wall_time());
             progress.status("resuming from its checkpoint");
             crate::train::resume_with_callback(dir, None, false, progress).map_err(run_err)?;
             Status::Resumed
@@ -394,7 +400,7 @@ pub fn run_job(job: &Job, progress: &mut JobProgress<'_>) -> Result<(Status, Run
         };
         (status, Some(Policy::load(dir)?))
     };
-    let train_seconds = t0.elapsed().as_secs_f64();
+    let train_seconds = before + t0.elapsed().as_secs_f64();
     progress.status(&format!("evaluating on {} instances", budget.instances));
     let t1 = Instant::now();
     let evaluate = evaluator(&job.spec)?;

@@ -206,6 +206,20 @@ impl RunEnvelope {
     pub fn wall_time(&self) -> f64 {
         f64::from_bits(self.wall_bits)
     }
+
+    /// Reads `<run_dir>/checkpoint/run.json` alone (not the parts it lists, which may hold
+    /// a whole replay buffer), checking only its format.
+    pub fn read(run_dir: &Path) -> Result<Self, CheckpointError> {
+        let path = run_dir.join("checkpoint").join(ENVELOPE_FILE);
+        let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io {
+            op: "read",
+            path,
+            source,
+        })?;
+        let mut ck = RunCheckpoint::new();
+        ck.envelope = bytes;
+        ck.envelope()
+    }
 }
 
 /// A whole run checkpoint in memory: the parts and (once sealed) the envelope.
