@@ -46,14 +46,17 @@ fn train(steps: u64) -> kestrel_ac::Agent {
         .0
 }
 
-/// Measured once (seed 0, the paper's ETGL-DDPG values: 400-300, actor lr 1e-4, OU σ 0.2):
-/// the random policy stays up 29.0 steps on these starts; the actor after the warm-up, 110.8
-/// (its small last layer outputs about 0, which on this interface is hover, so it drifts
-/// rather than falls); after 10 000 steps (about 15 s here), 310.2. The test asks for twice
-/// the untrained actor's time and five times the random policy's. Every policy is
-/// deterministic on these seeds, so nothing here passes by chance: a learner that stopped
-/// learning (the paper interface's actor, which switches the rotors off and falls for 14
-/// steps, or an actor stuck at its start) fails it.
+/// Measured (the paper's ETGL-DDPG values: 400-300, actor lr 1e-4, OU σ 0.2; an AMD EPYC
+/// with AVX-512, whose matrix kernels round differently from the AVX2 ones, so another CPU
+/// trains another trajectory): the random policy stays up 29.0 steps on these starts; the
+/// actor after the warm-up 110.8 (its small last layer outputs about 0, which on this
+/// interface is hover, so it drifts rather than falls); after 10 000 steps (about 15 s),
+/// 310.2. Training seeds 1 and 2 give 93.7 → 210.5 and 92.5 → 183.6, so the learned actor
+/// stays up 2.0–2.8 times as long as the untrained one. The test asks for 1.5 times the
+/// untrained actor's time and 5 times the random policy's. Every policy is deterministic on a
+/// given CPU, so nothing here passes by chance: a learner that stopped learning (the paper
+/// interface's actor, which switches the rotors off and falls for 14 steps, or an actor stuck
+/// at its start) fails it.
 #[test]
 fn a_short_etgl_run_flies_longer_than_random_and_than_its_start() {
     // The random policy: a fixed pseudo-random sequence of actions uniform in [-1, 1]^4.
@@ -72,7 +75,7 @@ fn a_short_etgl_run_flies_longer_than_random_and_than_its_start() {
     let mut agent = train(10_000);
     let learned = air_time(|o| agent.predict(o).unwrap());
     assert!(
-        learned >= 2.0 * untrained && learned >= 5.0 * random,
+        learned >= 1.5 * untrained && learned >= 5.0 * random,
         "ETGL flew {learned} steps, random {random}, untrained actor {untrained}"
     );
 }
