@@ -5,8 +5,8 @@
 #![no_main]
 
 use kestrel_replay::{
-    Batch, DualGoal, DualGoalConfig, NStep, Part, PerConfig, Prioritized, ReplayConfig,
-    SuccessSampling, Transition, Uniform, Window,
+    Batch, DualGoal, DualGoalConfig, FrameLayout, FrameReplay, NStep, Part, PerConfig,
+    Prioritized, ReplayConfig, SuccessSampling, Transition, Uniform, Window,
 };
 use libfuzzer_sys::fuzz_target;
 use rand::SeedableRng;
@@ -95,6 +95,10 @@ fuzz_target!(|data: &[u8]| {
         },
     };
     let mut dual = DualGoal::new(dcfg).unwrap().with_n_step(nstep);
+    // A 1 x 2 "depth frame" and one vector value: the same obs length as the others.
+    let mut frames = FrameReplay::new(cap, FrameLayout::new(1, 1, 2, 1), ACT)
+        .unwrap()
+        .with_n_step(nstep);
     let mut rng = ChaCha8Rng::seed_from_u64(u64::from(b.u32()));
     let mut batch = Batch::for_config(&cfg, 1 + usize::from(b.u8() % 16));
 
@@ -120,6 +124,12 @@ fuzz_target!(|data: &[u8]| {
                 let r3 = dual.push(&t);
                 assert_eq!(r1.is_ok(), r2.is_ok());
                 assert_eq!(r1.is_ok(), r3.is_ok());
+                // Stricter than the others: pixels must be in [0, 1].
+                let before = frames.len();
+                match frames.push(&t) {
+                    Ok(_) => assert!(r1.is_ok()),
+                    Err(_) => assert_eq!(frames.len(), before),
+                }
             }
             3 => {
                 if uni.sample_into(&mut batch, &mut rng).is_ok() {
@@ -130,6 +140,10 @@ fuzz_target!(|data: &[u8]| {
                     for row in 0..batch.len() {
                         assert!(pri.priority(batch.indices()[row]).unwrap() > 0.0);
                     }
+                }
+                if frames.sample_into(&mut batch, &mut rng).is_ok() {
+                    check_batch(&batch, |_| frames.len());
+                    assert!(batch.obs().iter().all(|x| x.is_finite()));
                 }
                 if dual.sample_into(&mut batch, &mut rng).is_ok() {
                     check_batch(&batch, |p| match p {
@@ -155,6 +169,7 @@ fuzz_target!(|data: &[u8]| {
                 let success = b.u8() % 2 == 0;
                 uni.end_episode();
                 pri.end_episode();
+                frames.end_episode();
                 dual.end_episode(success);
             }
             7 => {
@@ -162,6 +177,13 @@ fuzz_target!(|data: &[u8]| {
                 assert_eq!(u2, uni);
                 let p2 = Prioritized::from_bytes(&pri.to_bytes()).expect("per roundtrip");
                 assert_eq!(p2, pri);
+                let f2 = FrameReplay::from_bytes(&frames.to_bytes()).expect("frames roundtrip");
+                assert_eq!(f2, frames);
+                let mut fb = frames.to_bytes();
+                let k = usize::from(b.u8()) % fb.len();
+                fb[k] ^= 1 | b.u8();
+                assert!(FrameReplay::from_bytes(&fb).is_err());
+                let _ = FrameReplay::from_bytes(&fb[..k]);
                 let d2 = DualGoal::from_bytes(&dual.to_bytes()).expect("dual roundtrip");
                 assert_eq!(d2.counts(), dual.counts());
                 // A corrupted dump is an error, never a panic.
@@ -177,6 +199,7 @@ fuzz_target!(|data: &[u8]| {
                 let _ = Uniform::from_bytes(&raw);
                 let _ = Prioritized::from_bytes(&raw);
                 let _ = DualGoal::from_bytes(&raw);
+                let _ = FrameReplay::from_bytes(&raw);
             }
         }
         let c = dual.counts();

@@ -10,8 +10,8 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use kestrel_replay::{
-    Batch, DualGoal, DualGoalConfig, NStep, PerConfig, Prioritized, ReplayConfig, SumTree,
-    Transition, Uniform,
+    Batch, DualGoal, DualGoalConfig, FrameLayout, FrameReplay, NStep, PerConfig, Prioritized,
+    ReplayConfig, SumTree, Transition, Uniform,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -340,12 +340,80 @@ fn bench_floor(c: &mut Criterion) {
 #[cfg(not(all(target_os = "linux", target_arch = "x86_64")))]
 fn bench_floor(_: &mut Criterion) {}
 
+/// Depth-image replay (docs/papers.md §3): `FrameReplay` (8-bit frames, each stored once)
+/// against the `f32` layout of `Uniform`, at the corridor's sizes: 150 × 150 frames (1 for
+/// `corridor-static`, 3 stacked for `corridor-dynamic`), a 69-value vector part, one
+/// discrete action, batch 64. Both hold the same 2000 transitions of a stream whose end
+/// frame of one step is the start frame of the next (the f32 layout of 50k such transitions
+/// would need 9 or 27 GB; sampling cost does not depend on the capacity once the rows are
+/// out of cache). Also reports each layout's bytes per transition.
+fn bench_frames(c: &mut Criterion) {
+    const N: usize = 2_000;
+    const VEC: usize = 69;
+    for (name, frames) in [("static150", 1usize), ("dynamic150", 3)] {
+        let layout = FrameLayout::new(frames, 150, 150, VEC);
+        let od = layout.obs_dim();
+        let fl = layout.frame_len();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut frame = || -> Vec<f32> { (0..fl).map(|_| rng.random_range(0.0f32..1.0)).collect() };
+        // A stream of observations: frame k of step t+1 follows from step t as in the env.
+        let mut obs = [vec![frame(); frames].concat(), vec![0.5; VEC]].concat();
+        let mut fb = FrameReplay::new(N, layout, 1).unwrap();
+        let mut ub = Uniform::new(ReplayConfig::new(N, od, 1)).unwrap();
+        for i in 0..N {
+            let mut next = obs[(frames - 1) * fl..frames * fl].to_vec();
+            if frames == 1 {
+                next = frame();
+            }
+            for _ in 1..frames {
+                next.extend(frame());
+            }
+            next.extend(std::iter::repeat_n(i as f32 * 1e-3, VEC));
+            let a = [(i % 6) as f32];
+            let t = Transition::new(&obs, &a, -0.1, &next, i % 100 == 99, false);
+            fb.push(&t).unwrap();
+            ub.push(&t).unwrap();
+            obs = next;
+        }
+        eprintln!(
+            "frames/{name}: {} frames for {N} transitions; {:.0} bytes per transition \
+             (f32 layout: {} bytes)",
+            fb.frames_stored(),
+            fb.memory_bytes() as f64 / N as f64,
+            (2 * od + 1) * 4
+        );
+        let mut batch = Batch::new(BATCH, od, 1);
+        let mut r = ChaCha8Rng::seed_from_u64(2);
+        c.bench_function(&format!("frames/{name}_sample64_frames"), |b| {
+            b.iter(|| {
+                fb.sample_into(&mut batch, &mut r).unwrap();
+                black_box(batch.obs()[0]);
+            });
+        });
+        c.bench_function(&format!("frames/{name}_sample64_f32"), |b| {
+            b.iter(|| {
+                ub.sample_into(&mut batch, &mut r).unwrap();
+                black_box(batch.obs()[0]);
+            });
+        });
+        let last = obs.clone();
+        let next = [vec![frame(); frames].concat(), vec![0.25; VEC]].concat();
+        c.bench_function(&format!("frames/{name}_push_frames"), |b| {
+            b.iter(|| {
+                fb.push(&Transition::new(&last, &[1.0], 0.0, &next, false, false))
+                    .unwrap();
+            });
+        });
+    }
+}
+
 criterion_group!(
     benches,
     bench_trees,
     bench_floor,
     bench_uniform,
     bench_per,
-    bench_dual
+    bench_dual,
+    bench_frames
 );
 criterion_main!(benches);

@@ -15,6 +15,7 @@ const VERSION: u32 = 1;
 pub(crate) const KIND_UNIFORM: u8 = 1;
 pub(crate) const KIND_PRIORITIZED: u8 = 2;
 pub(crate) const KIND_DUAL: u8 = 3;
+pub(crate) const KIND_FRAMES: u8 = 4;
 
 fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -40,6 +41,19 @@ impl Writer {
         w.u32(VERSION);
         w.u8(kind);
         w
+    }
+    /// [`new`](Self::new), reserving `bytes` up front (a large dump then grows once).
+    pub(crate) fn with_capacity(kind: u8, bytes: usize) -> Self {
+        let mut w = Self {
+            buf: Vec::with_capacity(bytes.saturating_add(32)),
+        };
+        w.buf.extend_from_slice(MAGIC);
+        w.u32(VERSION);
+        w.u8(kind);
+        w
+    }
+    pub(crate) fn raw(&mut self, v: &[u8]) {
+        self.buf.extend_from_slice(v);
     }
     pub(crate) fn u8(&mut self, v: u8) {
         self.buf.push(v);
@@ -117,6 +131,9 @@ impl<'a> Reader<'a> {
     }
     pub(crate) fn u8(&mut self) -> Result<u8, ReplayError> {
         Ok(self.take(1)?[0])
+    }
+    pub(crate) fn raw(&mut self, n: usize) -> Result<&'a [u8], ReplayError> {
+        self.take(n)
     }
     pub(crate) fn u32(&mut self) -> Result<u32, ReplayError> {
         Ok(u32::from_le_bytes(

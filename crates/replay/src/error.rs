@@ -36,6 +36,19 @@ pub enum ReplayError {
         /// The value found.
         value: f32,
     },
+    /// A depth pixel pushed into a [`FrameReplay`](crate::FrameReplay) is NaN or outside
+    /// the normalized range [0, 1] that its 8-bit levels cover.
+    #[error(
+        "{field}[{index}] = {value} is a depth pixel outside [0, 1] (frames are stored as 8-bit levels of normalized depth)"
+    )]
+    PixelOutOfRange {
+        /// `obs` or `next_obs`.
+        field: &'static str,
+        /// Position inside the observation.
+        index: usize,
+        /// The value found.
+        value: f32,
+    },
     /// A priority (or TD error) is NaN, infinite or negative.
     #[error("invalid priority {value} for item {index}: priorities must be finite and >= 0")]
     InvalidPriority {

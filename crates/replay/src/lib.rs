@@ -9,6 +9,7 @@
 //! | [`Prioritized`] | DQN / Double DQN with PER | proportional, stratified, IS weights |
 //! | [`DualGoal`] with [`DualGoalConfig::itd3`] | I-TD3 | M_success by PER + M_failure uniform |
 //! | [`DualGoal`] with [`DualGoalConfig::gdrb`] | ETGL-DDPG | D+ / D− mixed by a ratio |
+//! | [`FrameReplay`] | DQN / DDQN on depth images | uniform; each frame stored once, one byte per pixel |
 //!
 //! Every buffer stores transitions row-major ([`Storage`]): each slot's
 //! `obs | action | next_obs | reward, flags, stamp` is one contiguous `f32` record
@@ -145,6 +146,7 @@
 mod codec;
 pub mod dual;
 pub mod error;
+pub mod frames;
 pub mod nstep;
 mod pow;
 pub mod prioritized;
@@ -154,6 +156,7 @@ pub mod uniform;
 
 pub use dual::{DualGoal, DualGoalConfig, DualGoalCounts, SuccessSampling, Window};
 pub use error::ReplayError;
+pub use frames::{FrameLayout, FrameReplay, QUANT_ERROR_BOUND};
 pub use nstep::{NStep, NStepTarget};
 pub use prioritized::{PerConfig, Prioritized, WeightNorm};
 pub use storage::{Batch, Part, ReplayConfig, Storage, Stored, Transition};
