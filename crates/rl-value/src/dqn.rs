@@ -34,7 +34,10 @@ use kestrel_nn::{
     Adam, AdamConfig, Checkpoint, Parameters, Tensor, clip_grad_norm, hard_update, loss,
     polyak_update,
 };
-use kestrel_replay::{Batch, NStep, PerConfig, Prioritized, ReplayConfig, Transition, Uniform};
+use kestrel_replay::{
+    Batch, FrameLayout, FrameReplay, NStep, PerConfig, Prioritized, ReplayConfig, Transition,
+    Uniform,
+};
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
@@ -160,6 +163,17 @@ pub struct DqnConfig {
     pub net: QNetConfig,
     /// Early stopping on no improvement (ours: off).
     pub early_stop: Option<EarlyStop>,
+    /// Store an image + vector observation whose image the space bounds to [0, 1] (depth
+    /// frames) in a [`FrameReplay`]: each frame once, one byte per pixel, within
+    /// [`kestrel_replay::QUANT_ERROR_BOUND`] of the pushed value (ours: true; docs/papers.md
+    /// §3's 50k-transition buffers of 150 × 150 frames would need 9–27 GB as `f32`). It
+    /// applies to uniform replay; with `per` the buffer stays `f32`. `false` keeps `f32`.
+    #[serde(default = "yes")]
+    pub frame_replay: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for DqnConfig {
@@ -181,6 +195,7 @@ impl Default for DqnConfig {
             n_step: 1,
             net: QNetConfig::default(),
             early_stop: None,
+            frame_replay: true,
         }
     }
 }
@@ -635,15 +650,40 @@ fn parse_meta<T: serde::de::DeserializeOwned>(ck: &Checkpoint, key: &str) -> Res
 enum Replay {
     Uniform(Uniform),
     Per(Prioritized),
+    /// Uniform, image frames stored once as 8-bit levels ([`DqnConfig::frame_replay`]).
+    Frames(FrameReplay),
+}
+
+/// The frame layout of an observation space `Tuple([Box [c, h, w] within [0, 1], Box [d]])`.
+pub(crate) fn depth_frames(space: &Space) -> Option<FrameLayout> {
+    let Space::Tuple(parts) = space else {
+        return None;
+    };
+    let [Space::Box(img), Space::Box(vec)] = parts.as_slice() else {
+        return None;
+    };
+    let unit = img.low().iter().all(|&l| l >= 0.0) && img.high().iter().all(|&h| h <= 1.0);
+    match img.shape() {
+        &[c, h, w] if unit && vec.shape().len() == 1 => Some(FrameLayout::new(c, h, w, vec.len())),
+        _ => None,
+    }
 }
 
 impl Replay {
-    fn new(config: &DqnConfig, obs_dim: usize) -> Result<Self, ValueError> {
+    fn new(
+        config: &DqnConfig,
+        observation_space: &Space,
+        obs_dim: usize,
+    ) -> Result<Self, ValueError> {
         let cfg = ReplayConfig::new(config.buffer_size, obs_dim, 1);
         let nstep = NStep::new(config.n_step, config.gamma)?;
-        Ok(match config.per {
-            Some(per) => Self::Per(Prioritized::new(cfg, per)?.with_n_step(nstep)),
-            None => Self::Uniform(Uniform::new(cfg)?.with_n_step(nstep)),
+        let frames = depth_frames(observation_space).filter(|_| config.frame_replay);
+        Ok(match (config.per, frames) {
+            (Some(per), _) => Self::Per(Prioritized::new(cfg, per)?.with_n_step(nstep)),
+            (None, Some(layout)) if layout.obs_dim() == obs_dim => {
+                Self::Frames(FrameReplay::new(config.buffer_size, layout, 1)?.with_n_step(nstep))
+            }
+            (None, _) => Self::Uniform(Uniform::new(cfg)?.with_n_step(nstep)),
         })
     }
 
@@ -651,6 +691,7 @@ impl Replay {
         match self {
             Self::Uniform(b) => b.push(t)?,
             Self::Per(b) => b.push(t)?,
+            Self::Frames(b) => b.push(t)?,
         };
         Ok(())
     }
@@ -659,6 +700,7 @@ impl Replay {
         match self {
             Self::Uniform(b) => b.len(),
             Self::Per(b) => b.len(),
+            Self::Frames(b) => b.len(),
         }
     }
 
@@ -666,6 +708,7 @@ impl Replay {
         match self {
             Self::Uniform(b) => b.sample_into(batch, rng)?,
             Self::Per(b) => b.sample_into(batch, rng)?,
+            Self::Frames(b) => b.sample_into(batch, rng)?,
         }
         Ok(())
     }
@@ -682,6 +725,7 @@ impl Replay {
         match self {
             Self::Uniform(b) => b.to_bytes(),
             Self::Per(b) => b.to_bytes(),
+            Self::Frames(b) => b.to_bytes(),
         }
     }
 
@@ -691,6 +735,7 @@ impl Replay {
         Ok(match self {
             Self::Per(_) => Self::Per(Prioritized::from_bytes(bytes).map_err(bad)?),
             Self::Uniform(_) => Self::Uniform(Uniform::from_bytes(bytes).map_err(bad)?),
+            Self::Frames(_) => Self::Frames(FrameReplay::from_bytes(bytes).map_err(bad)?),
         })
     }
 }
@@ -730,7 +775,7 @@ impl Dqn {
         seeds: SeedStream,
     ) -> Result<Self, ValueError> {
         let agent = DqnAgent::new(config, observation_space, action_space, seeds.root())?;
-        let replay = Replay::new(config, agent.obs_dim())?;
+        let replay = Replay::new(config, observation_space, agent.obs_dim())?;
         Ok(Self {
             batch: Batch::new(config.batch_size, agent.obs_dim(), 1),
             td: Vec::with_capacity(config.batch_size),
@@ -888,5 +933,48 @@ impl OffPolicyAlgorithm for Dqn {
         self.sample_rng = rng.restore()?;
         self.last_loss = f32::from_bits(loss_bits);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod replay_choice {
+    use super::*;
+    use kestrel_core::BoxSpace;
+
+    fn space(high: f64, frames: usize) -> Space {
+        let n = frames * 36 * 36;
+        let image = BoxSpace::new(vec![0.0; n], vec![high; n], vec![frames, 36, 36]).unwrap();
+        let vector = BoxSpace::new(vec![-1.0; 3], vec![1.0; 3], vec![3]).unwrap();
+        Space::Tuple(vec![Space::Box(image), Space::Box(vector)])
+    }
+
+    fn replay(config: &DqnConfig, space: &Space) -> Replay {
+        Replay::new(config, space, space.flat_dim()).unwrap()
+    }
+
+    /// Depth frames within [0, 1] go to the frame buffer; anything else, PER, or the
+    /// switch off keeps `f32`.
+    #[test]
+    fn depth_frames_are_stored_as_frames() {
+        let c = DqnConfig::corridor();
+        for frames in [1, 3] {
+            match replay(&c, &space(1.0, frames)) {
+                Replay::Frames(b) => assert_eq!(b.layout().frames, frames),
+                other => panic!("{other:?}"),
+            }
+        }
+        assert!(matches!(replay(&c, &space(20.0, 1)), Replay::Uniform(_)));
+        let vector = Space::Box(BoxSpace::new(vec![0.0; 4], vec![1.0; 4], vec![4]).unwrap());
+        assert!(matches!(replay(&c, &vector), Replay::Uniform(_)));
+        let off = DqnConfig {
+            frame_replay: false,
+            ..c.clone()
+        };
+        assert!(matches!(replay(&off, &space(1.0, 1)), Replay::Uniform(_)));
+        let per = DqnConfig {
+            per: Some(PerConfig::default()),
+            ..c
+        };
+        assert!(matches!(replay(&per, &space(1.0, 1)), Replay::Per(_)));
     }
 }
