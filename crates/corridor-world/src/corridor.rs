@@ -152,6 +152,33 @@ impl Default for CorridorConfig {
 }
 
 impl CorridorConfig {
+    /// The reduced corridor of `kestrel reproduce corridor --quick` (ours, registered as
+    /// `corridor-static-small`): the thesis's cross-section (21.8 × 15 m), lattice (1 m columns,
+    /// 3 m gaps, middle columns shifted by `U[-3, 3]` m), drone and rewards, with a 40 × 40
+    /// depth image instead of 150 × 150 and two levels at `x = 8` and `14` m in a 20 m corridor
+    /// instead of four at `18.5 + 10.8 k` in 61.3 m; time limit 120 steps (60 s) instead of 400.
+    /// The Nature CNN needs at least 36 × 36 pixels (kernels 8, 4, 3 at strides 4, 2, 1).
+    pub fn small() -> Self {
+        let mut c = Self::default().with_resolution(40, 40).with_max_steps(120);
+        c.corridor.levels = 2;
+        c.corridor.first_level_x = 8.0;
+        c.corridor.level_spacing = 6.0;
+        c.corridor.length = 20.0;
+        c
+    }
+
+    /// A one-level corridor for CI-sized learning tests (ours; `tests/corridor_learning.rs`):
+    /// the thesis's cross-section, lattice and rewards, a 36 × 36 depth image (the Nature CNN's
+    /// smallest), one level at `x = 7` m in a 12 m corridor (passing it is the goal), and a
+    /// time limit of 60 steps (30 s).
+    pub fn tiny() -> Self {
+        let mut c = Self::default().with_resolution(36, 36).with_max_steps(60);
+        c.corridor.levels = 1;
+        c.corridor.first_level_x = 7.0;
+        c.corridor.length = 12.0;
+        c
+    }
+
     /// Sets the camera resolution (the thesis uses 150 × 150).
     pub fn with_resolution(mut self, width: usize, height: usize) -> Self {
         self.camera = self.camera.with_resolution(width, height);

@@ -232,6 +232,73 @@ pub fn generate_static(
     noise: f64,
     seed: u64,
 ) -> Result<(CollisionDataset, GenerationReport), CorridorError> {
+    let cam = env.config().camera;
+    let pilot = |env: &CorridorStatic, rng: &mut KRng| {
+        if rng.random::<f64>() < noise {
+            // Reckless: forward half the time, otherwise any action.
+            if rng.random::<bool>() {
+                0
+            } else {
+                rng.random_range(0..DISCRETE_ACTIONS)
+            }
+        } else {
+            corridor_gap_action(env)
+        }
+    };
+    generate(
+        env,
+        (cam.width, cam.height, 1),
+        episodes,
+        k,
+        noise,
+        seed,
+        pilot,
+    )
+}
+
+/// The dynamic corridor's dataset (three stacked frames per sample, thesis §4.2): flies
+/// `episodes` episodes of `env` forward, as the thesis's data collection did, with a
+/// uniformly random action instead with probability `noise`, and labels the last `k`
+/// samples of every episode that ends in a collision. Every observation is kept: the reset
+/// stack and each step's.
+pub fn generate_dynamic(
+    env: &mut crate::dynamic::CorridorDynamic,
+    episodes: usize,
+    k: usize,
+    noise: f64,
+    seed: u64,
+) -> Result<(CollisionDataset, GenerationReport), CorridorError> {
+    let cam = env.config().base.camera;
+    let pilot = |_: &crate::dynamic::CorridorDynamic, rng: &mut KRng| {
+        if rng.random::<f64>() < noise {
+            rng.random_range(0..DISCRETE_ACTIONS)
+        } else {
+            0
+        }
+    };
+    generate(
+        env,
+        (cam.width, cam.height, 3),
+        episodes,
+        k,
+        noise,
+        seed,
+        pilot,
+    )
+}
+
+/// The shared flight loop of [`generate_static`] and [`generate_dynamic`]: `pilot` picks
+/// each action (from the stream `"dataset-policy"` of `seed`); each sample is the first
+/// `channels` frames of the observation.
+fn generate<E: Env<Obs = Vec<f32>, Action = usize>>(
+    env: &mut E,
+    (width, height, channels): (usize, usize, usize),
+    episodes: usize,
+    k: usize,
+    noise: f64,
+    seed: u64,
+    mut pilot: impl FnMut(&E, &mut KRng) -> usize,
+) -> Result<(CollisionDataset, GenerationReport), CorridorError> {
     if !(0.0..=1.0).contains(&noise) {
         return Err(CorridorError::Config {
             what: "noise",
@@ -239,9 +306,8 @@ pub fn generate_static(
             value: noise,
         });
     }
-    let cam = env.config().camera;
-    let hw = cam.width * cam.height;
-    let mut data = CollisionDataset::new(cam.width, cam.height, 1);
+    let n_img = channels * width * height;
+    let mut data = CollisionDataset::new(width, height, channels);
     let streams = SeedStream::new(seed);
     let mut rng: KRng = streams.rng("dataset-policy");
     let mut report = GenerationReport {
@@ -254,33 +320,36 @@ pub fn generate_static(
         let (obs, _) = env
             .reset(Some(streams.index(ep as u64).root()))
             .map_err(env_err)?;
-        let mut frames: Vec<Vec<f32>> = vec![obs[..hw].to_vec()];
+        let mut frames: Vec<Vec<f32>> = vec![obs[..n_img].to_vec()];
         let collided = loop {
-            let a = if rng.random::<f64>() < noise {
-                // Reckless: forward half the time, otherwise any action.
-                if rng.random::<bool>() {
-                    0
-                } else {
-                    rng.random_range(0..DISCRETE_ACTIONS)
-                }
-            } else {
-                corridor_gap_action(env)
-            };
+            let a = pilot(env, &mut rng);
             let s = env.step(&a).map_err(env_err)?;
-            frames.push(s.obs[..hw].to_vec());
+            frames.push(s.obs[..n_img].to_vec());
             if s.done() {
                 break s.info.flag("collision") == Some(true);
             }
         };
-        let n = frames.len();
-        let first_pos = if collided { n.saturating_sub(k) } else { n };
-        for (i, f) in frames.iter().enumerate() {
-            data.push(f, i >= first_pos)?;
-        }
-        if collided {
-            report.collisions += 1;
-            report.positives += n - first_pos;
-        }
+        label_episode(&frames, collided, k, &mut data, &mut report)?;
     }
     Ok((data, report))
+}
+
+/// Pushes one episode's samples, the last `k` labelled 1 if it ended in a collision.
+fn label_episode(
+    frames: &[Vec<f32>],
+    collided: bool,
+    k: usize,
+    data: &mut CollisionDataset,
+    report: &mut GenerationReport,
+) -> Result<(), CorridorError> {
+    let n = frames.len();
+    let first_pos = if collided { n.saturating_sub(k) } else { n };
+    for (i, f) in frames.iter().enumerate() {
+        data.push(f, i >= first_pos)?;
+    }
+    if collided {
+        report.collisions += 1;
+        report.positives += n - first_pos;
+    }
+    Ok(())
 }

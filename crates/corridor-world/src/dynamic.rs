@@ -146,6 +146,17 @@ impl Default for DynamicConfig {
 }
 
 impl DynamicConfig {
+    /// The reduced dynamic corridor of `kestrel reproduce corridor --quick` (ours, registered
+    /// as `corridor-dynamic-small` and `corridor-dynamic-shuffled-small`): the corridor of
+    /// [`CorridorConfig::small`] (40 × 40 × 3 depth, two levels at `x = 8` and `14` m, 20 m
+    /// long, 120 steps) with the default moving obstacles.
+    pub fn small() -> Self {
+        Self {
+            base: CorridorConfig::small(),
+            ..Self::default()
+        }
+    }
+
     /// Sets the camera resolution.
     pub fn with_resolution(mut self, width: usize, height: usize) -> Self {
         self.base = self.base.with_resolution(width, height);

@@ -7,6 +7,7 @@
 //! | `corridor-static` | [`CorridorStatic`] (`Action = usize`) | the thesis corridor (docs/papers.md §3), 6 discrete velocity actions |
 //! | `corridor-static-continuous` | [`CorridorStaticContinuous`] (`Action = Vec<f32>`) | the same, `v ∈ [-1, 1]³` m/s |
 //! | `corridor-dynamic` | [`CorridorDynamic`] (`Action = usize`) | moving cubes and squashed cylinders, 3 stacked frames; `corridor-dynamic-shuffled` shuffles the level order |
+//! | `corridor-static-small`, `corridor-static-continuous-small`, `corridor-dynamic-small`, `corridor-dynamic-shuffled-small` | the same types | the reduced corridor of `--quick` ([`CorridorConfig::small`], [`DynamicConfig::small`]): 40 × 40 depth, two levels in 20 m |
 //! | `tracking` | [`Tracking`] (`Action = usize`) | docs/papers.md §5: a 60 × 60 m arena, a moving ground target and the simulated detector |
 //! | `tracking-continuous` | [`TrackingContinuous`] (`Action = Vec<f32>`) | the same, `[forward speed, yaw rate] ∈ [-1, 1]²` for DDPG and SAC |
 //! | `channel` | [`Channel`] (`Action = Vec<f32>`) | the I-TD3 obstacle channel (docs/papers.md §1), seed quadcopter under the PID attitude interface |
@@ -69,33 +70,65 @@ pub use pursuit::{EpisodeStats, Pursuit, PursuitGains, TrackingSummary, run_epis
 pub use tracking::{Detector, DetectorStats, Tracking, TrackingContinuous};
 
 /// Names of the envs this crate provides with discrete actions (for a CLI registry).
-pub const DISCRETE_ENV_NAMES: [&str; 4] = [
+pub const DISCRETE_ENV_NAMES: [&str; 7] = [
     "corridor-static",
     "corridor-dynamic",
     "corridor-dynamic-shuffled",
+    "corridor-static-small",
+    "corridor-dynamic-small",
+    "corridor-dynamic-shuffled-small",
     "tracking",
 ];
 
 /// Names of the envs this crate provides with continuous actions (for a CLI registry).
-pub const CONTINUOUS_ENV_NAMES: [&str; 4] = [
+pub const CONTINUOUS_ENV_NAMES: [&str; 5] = [
     "corridor-static-continuous",
+    "corridor-static-continuous-small",
     "channel",
     "channel-progress",
     "tracking-continuous",
 ];
 
-/// The discrete-action env called `name` with its paper config, boxed.
-pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
+/// The config of the static corridor called `name` (`corridor-static`,
+/// `corridor-static-continuous` and their `-small` variants), or `None`.
+pub fn corridor_config(name: &str) -> Option<CorridorConfig> {
     match name {
-        "corridor-static" => Some(Box::new(CorridorStatic::paper())),
-        "corridor-dynamic" => Some(Box::new(CorridorDynamic::paper())),
-        "tracking" => Some(Box::new(Tracking::paper())),
-        "corridor-dynamic-shuffled" => Some(Box::new(
-            CorridorDynamic::new(DynamicConfig::default().with_shuffle(true))
-                .expect("the default config is valid"),
-        )),
+        "corridor-static" | "corridor-static-continuous" => Some(CorridorConfig::default()),
+        "corridor-static-small" | "corridor-static-continuous-small" => {
+            Some(CorridorConfig::small())
+        }
         _ => None,
     }
+}
+
+/// The config of the dynamic corridor called `name` (`corridor-dynamic`,
+/// `corridor-dynamic-shuffled` and their `-small` variants), or `None`.
+pub fn dynamic_config(name: &str) -> Option<DynamicConfig> {
+    match name {
+        "corridor-dynamic" => Some(DynamicConfig::default()),
+        "corridor-dynamic-shuffled" => Some(DynamicConfig::default().with_shuffle(true)),
+        "corridor-dynamic-small" => Some(DynamicConfig::small()),
+        "corridor-dynamic-shuffled-small" => Some(DynamicConfig::small().with_shuffle(true)),
+        _ => None,
+    }
+}
+
+/// The discrete-action env called `name` with its paper config, boxed.
+pub fn make_discrete_env(name: &str) -> Option<kestrel_core::DynDiscreteEnv> {
+    if name == "tracking" {
+        return Some(Box::new(Tracking::paper()));
+    }
+    if name.starts_with("corridor-static")
+        && !name.contains("continuous")
+        && let Some(cfg) = corridor_config(name)
+    {
+        return Some(Box::new(
+            CorridorStatic::new(cfg).expect("the registered configs are valid"),
+        ));
+    }
+    dynamic_config(name).map(|cfg| {
+        Box::new(CorridorDynamic::new(cfg).expect("the registered configs are valid")) as _
+    })
 }
 
 /// The registered channel env called `name` (`channel` or `channel-progress`), unboxed, for
@@ -115,9 +148,63 @@ pub fn make_channel(name: &str) -> Option<Channel> {
 /// The continuous-action env called `name` with its paper config, boxed.
 pub fn make_continuous_env(name: &str) -> Option<kestrel_core::DynContinuousEnv> {
     match name {
-        "corridor-static-continuous" => Some(Box::new(CorridorStaticContinuous::paper())),
+        "corridor-static-continuous" | "corridor-static-continuous-small" => corridor_config(name)
+            .map(|cfg| {
+                Box::new(
+                    CorridorStaticContinuous::new(cfg).expect("the registered configs are valid"),
+                ) as _
+            }),
         "channel" | "channel-progress" => make_channel(name).map(|c| Box::new(c) as _),
         "tracking-continuous" => Some(Box::new(TrackingContinuous::paper())),
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kestrel_core::Env;
+
+    /// Every registered name builds an env of its kind (cheaply: only the small variants
+    /// render here), and the small variants are the reduced configs.
+    #[test]
+    fn registered_names_build() {
+        for name in DISCRETE_ENV_NAMES {
+            assert!(
+                corridor_config(name).is_some()
+                    || dynamic_config(name).is_some()
+                    || name == "tracking",
+                "{name}"
+            );
+        }
+        for name in CONTINUOUS_ENV_NAMES {
+            assert!(
+                make_continuous_env(name).is_some()
+                    || name.ends_with("-small") && corridor_config(name).is_some(),
+                "{name}"
+            );
+        }
+        for name in [
+            "corridor-static-small",
+            "corridor-dynamic-small",
+            "corridor-dynamic-shuffled-small",
+        ] {
+            let mut env = make_discrete_env(name).unwrap();
+            let (obs, _) = env.reset(Some(3)).unwrap();
+            let frames = if name.contains("dynamic") { 3 } else { 1 };
+            assert_eq!(obs.len(), frames * 40 * 40 + 9 + 60, "{name}");
+        }
+        let mut env = make_continuous_env("corridor-static-continuous-small").unwrap();
+        assert_eq!(env.reset(Some(3)).unwrap().0.len(), 40 * 40 + 9);
+        assert!(make_discrete_env("corridor-static-continuous-small").is_none());
+        assert!(make_discrete_env("nope").is_none());
+        let s = CorridorConfig::small();
+        assert_eq!((s.corridor.levels, s.max_steps), (2, 120));
+        assert!(s.validate().is_ok() && CorridorConfig::tiny().validate().is_ok());
+        assert!(
+            dynamic_config("corridor-dynamic-shuffled-small")
+                .unwrap()
+                .shuffle
+        );
     }
 }
