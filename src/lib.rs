@@ -40,6 +40,7 @@ pub use kestrel_raycast as raycast;
 pub use kestrel_replay as replay;
 pub use kestrel_value as value;
 
+pub mod classifier;
 pub mod error;
 pub mod eval;
 pub mod plot;

@@ -230,7 +230,7 @@ pub fn envs() -> Vec<EnvEntry> {
             make: |_| Ok(continuous(kestrel_quad::CrazyflieHoverEnv::standard())),
         },
     ];
-    let corridor: [(&'static str, &'static str, bool); 8] = [
+    let corridor: [(&'static str, &'static str, bool); 12] = [
         (
             "corridor-static",
             "thesis corridor, 4 lattice levels, 150x150 depth + state, 6 actions",
@@ -249,6 +249,26 @@ pub fn envs() -> Vec<EnvEntry> {
         (
             "corridor-dynamic-shuffled",
             "dynamic corridor, test layout with shuffled levels",
+            true,
+        ),
+        (
+            "corridor-static-small",
+            "reduced thesis corridor (--quick): 2 levels in 20 m, 40x40 depth, 6 actions",
+            true,
+        ),
+        (
+            "corridor-static-continuous-small",
+            "reduced thesis corridor (--quick), velocity in [-1, 1]^3",
+            false,
+        ),
+        (
+            "corridor-dynamic-small",
+            "reduced dynamic corridor (--quick): 2 levels, 3 stacked 40x40 depth frames",
+            true,
+        ),
+        (
+            "corridor-dynamic-shuffled-small",
+            "reduced dynamic corridor, test layout with shuffled levels",
             true,
         ),
         (

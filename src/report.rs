@@ -6,8 +6,10 @@
 //!
 //! - `tables.md`: per cell and metric the mean over seeds with its 95% stratified-bootstrap
 //!   confidence interval and the IQM, and the paper's numbers beside ours with a met / not
-//!   met column. It holds no wall times, host names or paths, so the tables of a sharded
-//!   run and of a local one are byte-identical;
+//!   met column. It holds no host names or paths, and no wall times except where a paper
+//!   makes one a metric (§3 `corridor`'s `train_seconds`, set beside the thesis's training
+//!   hours), so the tables of a sharded run and of a local one are byte-identical for every
+//!   other paper;
 //! - `summary.csv`: the same numbers, one row per cell and metric;
 //! - `curves/<cell>.csv`, `curves.svg` and `curves.png`: the learning curves (evaluations during
 //!   training), the mean over seeds with a ±1 standard deviation band;

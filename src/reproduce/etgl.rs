@@ -118,14 +118,18 @@ fn cell(id: &str, label: &str, algo: &str, preset: &str) -> Cell {
 /// and the body rates observed ([`QuadTargetConfig::named`]).
 pub const OURS_ENV: &str = "quad-target-hover-rates";
 
+/// [`OURS_ENV`] with `−0.05·d` added to the paper's reward: a slope where eq. 30 is flat
+/// near the target (0.0017 per metre at 0.5 m, see `docs/results/etgl.md`).
+pub const LINEAR_ENV: &str = "quad-target-hover-rates-linear";
+
 /// A cell of the paper's learner and hyperparameters on one of our interfaces to the same
 /// task (`env`): the diagnosis of `docs/results/etgl.md` (the paper's rotor-speed range lets
 /// the actor switch the rotors off; eq. 29 shows the body rates only as 10 ms differences).
 fn ours(id: &str, learner: &str, algo: &str, preset: &str, env: &str) -> Cell {
-    let what = if env == OURS_ENV {
-        "rotors around hover + body rates"
-    } else {
-        "rotors around hover"
+    let what = match env {
+        OURS_ENV => "rotors around hover + body rates",
+        LINEAR_ENV => "rotors around hover + body rates + linear distance term",
+        _ => "rotors around hover",
     };
     let mut c = cell(id, &format!("{learner}, {what} (ours)"), algo, preset);
     c.env = env.into();
@@ -172,6 +176,7 @@ pub fn paper() -> Paper {
         cell("td3", "TD3 (extra row)", "td3", "etgl-paper"),
         ours("etgl-ours", "ETGL-DDPG", "etgl", "default", OURS_ENV),
         ours("ddpg-ours", "DDPG", "ddpg", "etgl-paper", OURS_ENV),
+        ours("etgl-linear", "ETGL-DDPG", "etgl", "default", LINEAR_ENV),
         ours(
             "etgl-hover",
             "ETGL-DDPG",
@@ -329,6 +334,20 @@ pub fn paper() -> Paper {
             380.0,
             t3,
             "ETGL-DDPG, convergence, against our interface",
+        ),
+        claim(
+            "etgl-linear",
+            "final_success",
+            0.984,
+            t2,
+            "ETGL-DDPG, success, against our interface with a linear distance term",
+        ),
+        claim(
+            "etgl-linear",
+            "rmse_last3s",
+            0.206,
+            t2w,
+            "ETGL-DDPG, RMSE vs our interface (+ linear term)'s last 3 s",
         ),
         claim(
             "ddpg-ours",
@@ -789,7 +808,10 @@ mod tests {
             );
             seen += usize::from(c.env != ENV);
         }
-        assert_eq!(seen, 3, "the etgl-ours, ddpg-ours and etgl-hover cells");
+        assert_eq!(
+            seen, 4,
+            "the etgl-ours, ddpg-ours, etgl-linear and etgl-hover cells"
+        );
         assert!(QuadTargetConfig::named("quad-target-nope").is_none());
     }
 

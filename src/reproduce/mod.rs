@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::Error;
 use crate::policy::Policy;
 
+pub mod corridor;
 pub mod episodes;
 pub mod etgl;
 pub mod itd3;
@@ -339,9 +340,21 @@ pub fn papers() -> Vec<Paper> {
     vec![
         itd3::paper(),
         etgl::paper(),
+        corridor::paper(),
         kinodynamic::paper(),
         tracking::paper(),
     ]
+}
+
+/// The env that a paper's `--quick` runs train and evaluate a cell on in place of the
+/// cell's own (`None`: the cell's own env). `--quick` budgets usually shrink only the steps;
+/// §3 `corridor` also shrinks the corridor and the depth image
+/// ([`corridor::QUICK_ENVS`]), so that a quick cell takes minutes, not an hour.
+pub fn quick_env(paper: &str, env: &str) -> Option<&'static str> {
+    match paper {
+        "corridor" => corridor::quick_env(env),
+        _ => None,
+    }
 }
 
 /// The ids of [`papers`].
@@ -380,14 +393,20 @@ const TUNED: &[(&str, &str, &str)] = &[
     ("mountain-car-continuous", "etgl", "fast"),
     ("mountain-car-continuous", "sac", "fast"),
     ("tracking", "ddqn", "tracking"),
-    ("corridor-static", "dqn", "corridor"),
-    ("corridor-static", "ddqn", "corridor"),
+    // §3's cells name corridor-static (DQN, DDQN), corridor-static-continuous (PPO, TRPO)
+    // and corridor-dynamic (DQN, DDQN); the rest, and the reduced envs of `--quick`, here.
     ("corridor-static", "ppo", "corridor"),
     ("corridor-static", "trpo", "corridor"),
-    ("corridor-static-continuous", "ppo", "corridor"),
-    ("corridor-static-continuous", "trpo", "corridor"),
-    ("corridor-dynamic", "dqn", "corridor"),
-    ("corridor-dynamic", "ddqn", "corridor"),
+    ("corridor-static-small", "dqn", "corridor"),
+    ("corridor-static-small", "ddqn", "corridor"),
+    ("corridor-static-small", "ppo", "corridor"),
+    ("corridor-static-small", "trpo", "corridor"),
+    ("corridor-static-continuous-small", "ppo", "corridor"),
+    ("corridor-static-continuous-small", "trpo", "corridor"),
+    ("corridor-dynamic-small", "dqn", "corridor"),
+    ("corridor-dynamic-small", "ddqn", "corridor"),
+    ("corridor-dynamic-shuffled-small", "dqn", "corridor"),
+    ("corridor-dynamic-shuffled-small", "ddqn", "corridor"),
     ("corridor-dynamic", "ppo", "corridor"),
     ("corridor-dynamic", "trpo", "corridor"),
     ("corridor-dynamic-shuffled", "dqn", "corridor"),
@@ -505,6 +524,9 @@ mod tests {
             assert_eq!(cells.len(), p.cells.len(), "{}", p.id);
             for c in &p.cells {
                 assert!(envs.contains(&c.env.as_str()), "{}: env {}", c.id, c.env);
+                if let Some(q) = quick_env(p.id, &c.env) {
+                    assert!(envs.contains(&q), "{}: quick env {q}", c.id);
+                }
                 if !c.is_baseline() {
                     assert!(
                         crate::train::preset_names(&c.algo).contains(&c.preset.as_str()),
@@ -577,6 +599,13 @@ mod tests {
         assert_eq!(auto_preset("ddpg", "tracking-continuous"), "tracking-paper");
         assert_eq!(auto_preset("sac", "tracking-continuous"), "tracking-paper");
         assert_eq!(auto_preset("ddqn", "tracking"), "tracking");
+        // §3's cells and the reduced envs of its `--quick`.
+        assert_eq!(auto_preset("ddqn", "corridor-static"), "corridor");
+        assert_eq!(
+            auto_preset("trpo", "corridor-static-continuous"),
+            "corridor"
+        );
+        assert_eq!(auto_preset("dqn", "corridor-dynamic-small"), "corridor");
     }
 
     #[test]

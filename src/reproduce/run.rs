@@ -182,6 +182,14 @@ pub fn paper_jobs(
     for c in cells {
         // A baseline is deterministic: one run stands for every seed.
         let n = if c.is_baseline() { 1 } else { seeds };
+        // A paper may run `--quick` on a reduced env (§3's smaller corridor): the job's cell
+        // names the env it really runs on.
+        let mut cell = c.clone();
+        if mode == Mode::Quick
+            && let Some(env) = super::quick_env(paper.id, &c.env)
+        {
+            cell.env = env.to_string();
+        }
         for k in 0..n {
             let seed = paper.first_seed + k as u64;
             jobs.push(Job {
@@ -192,7 +200,7 @@ pub fn paper_jobs(
                     seed,
                     eval_seed: paper.eval_seed,
                     budget: sel.overrides.apply(c.budget(mode)),
-                    cell: c.clone(),
+                    cell: cell.clone(),
                     evaluator: None,
                 },
             });
@@ -495,7 +503,7 @@ pub fn run_jobs(jobs: &[Job], parallel: usize, progress: &Progress) -> Result<Ba
 
 fn headline(e: &Evaluation) -> String {
     let mut parts: Vec<String> = Vec::new();
-    for key in ["success", "success_fixed_goal", "return"] {
+    for key in ["success", "success_fixed_goal", "goal", "return"] {
         if let Some(v) = e.metrics.get(key) {
             parts.push(if key == "return" {
                 format!("{key} {v:.2}")
