@@ -10,7 +10,7 @@
 use std::path::PathBuf;
 
 use kestrel::progress::Progress;
-use kestrel::reproduce::run::Selection;
+use kestrel::reproduce::run::{Selection, Workers};
 use kestrel::reproduce::{Mode, reproduce};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -31,7 +31,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     let progress = Progress::new(0);
-    let r = reproduce(&["kinodynamic"], mode, &sel, jobs, &out, &progress)?;
+    let r = reproduce(
+        &["kinodynamic"],
+        mode,
+        &sel,
+        Workers::new(jobs),
+        &out,
+        &progress,
+    )?;
     for (_, rep) in r.reports {
         let rep = rep?;
         print!("{}", std::fs::read_to_string(&rep.tables)?);

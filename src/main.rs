@@ -8,7 +8,7 @@ use clap::{Args, Parser, Subcommand};
 use kestrel::eval::{EvalOptions, evaluate_run};
 use kestrel::progress::Progress;
 use kestrel::registry::{describe_space, envs, make_env};
-use kestrel::reproduce::run::{Selection, run_jobs};
+use kestrel::reproduce::run::{Selection, Workers, run_jobs};
 use kestrel::reproduce::{BudgetOverrides, Mode};
 use kestrel::sweep::{Shard, Spec, slurm_script};
 use kestrel::train::{TrainOutcome, TrainRequest};
@@ -70,6 +70,10 @@ enum Command {
         /// end). A checkpoint holds the whole replay buffer.
         #[arg(long, default_value_t = 0)]
         checkpoint_every: u64,
+        /// Threads for the matrix products and convolutions (default 1). The run is
+        /// deterministic for a given count; one and two threads round differently.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256))]
+        threads: u16,
         /// Print the config as TOML and exit.
         #[arg(long)]
         print_config: bool,
@@ -160,9 +164,13 @@ struct RunArgs {
     /// Training seeds per cell (default: the paper's for the mode).
     #[arg(long)]
     seeds: Option<usize>,
-    /// Runs at a time, each on one thread (default: the number of cores).
+    /// Runs at a time, each on its own thread (default: the number of cores).
     #[arg(long)]
     jobs: Option<usize>,
+    /// Threads for each run's matrix products and convolutions (default 1). A run is
+    /// deterministic for a given count; one and two threads round differently.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=256))]
+    threads: u16,
     /// Output directory (default: runs/<date>).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -201,10 +209,11 @@ impl RunArgs {
         }
     }
 
-    fn jobs(&self) -> usize {
-        self.jobs.unwrap_or_else(|| {
+    fn workers(&self) -> Workers {
+        let jobs = self.jobs.unwrap_or_else(|| {
             std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
-        })
+        });
+        Workers::new(jobs).with_threads(usize::from(self.threads))
     }
 
     fn out(&self) -> PathBuf {
@@ -228,6 +237,10 @@ impl RunArgs {
             self.checkpoint_every.map(|v| v.to_string()),
         );
         opt("--eval-every", self.eval_every.map(|v| v.to_string()));
+        opt(
+            "--threads",
+            (self.threads != 1).then(|| self.threads.to_string()),
+        );
         for c in &self.cells {
             a.push("--cell".into());
             a.push(c.clone());
@@ -270,8 +283,12 @@ fn main() -> ExitCode {
             eval_episodes,
             run_dir,
             checkpoint_every,
+            threads,
             print_config,
         }) => {
+            if threads > 1 {
+                kestrel::nn::set_parallelism(kestrel::nn::Parallelism::Rayon(usize::from(threads)));
+            }
             let opts = kestrel::core::TrainOptions {
                 total_steps: steps,
                 seed,
@@ -424,6 +441,7 @@ fn main_job() -> CliResult {
         full: false,
         seeds: None,
         jobs: None,
+        threads: 1,
         out: None,
         cells: Vec::new(),
         steps: None,
@@ -454,7 +472,7 @@ fn reproduce(which: &str, run: &RunArgs) -> CliResult {
         &ids,
         run.mode(),
         &run.selection(),
-        run.jobs(),
+        run.workers(),
         &out,
         &progress,
     )?;
@@ -551,7 +569,7 @@ fn sweep(
         all.len()
     );
     let progress = Progress::new(jobs.len());
-    let b = run_jobs(&jobs, run.jobs(), &progress)?;
+    let b = run_jobs(&jobs, run.workers(), &progress)?;
     std::fs::create_dir_all(&out)?;
     kestrel::core::harness::atomic_write(
         &shard.done_file(&out),

@@ -465,7 +465,7 @@ pub fn reproduce(
     ids: &[&str],
     mode: Mode,
     sel: &run::Selection,
-    jobs: usize,
+    workers: run::Workers,
     out: &Path,
     progress: &crate::progress::Progress,
 ) -> Result<Reproduction, Error> {
@@ -480,13 +480,15 @@ pub fn reproduce(
     }
     progress.set_total(all.len());
     progress.println(&format!(
-        "{} run(s) of {} ({}), {jobs} at a time, into {}",
+        "{} run(s) of {} ({}), {} at a time ({} thread(s) each), into {}",
         all.len(),
         papers.iter().map(|p| p.id).collect::<Vec<_>>().join(", "),
         mode.name(),
+        workers.jobs,
+        workers.threads.max(1),
         out.display()
     ));
-    let batch = run::run_jobs(&all, jobs, progress);
+    let batch = run::run_jobs(&all, workers, progress);
     let reports = papers
         .iter()
         .map(|p| {

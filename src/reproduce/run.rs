@@ -443,16 +443,59 @@ pub struct BatchSummary {
     pub seconds: f64,
 }
 
-/// Runs `jobs`, `parallel` at a time (each on its own thread). Every job runs even if
-/// another fails; the failures are returned together.
-pub fn run_jobs(jobs: &[Job], parallel: usize, progress: &Progress) -> Result<BatchSummary, Error> {
+/// How a batch of runs uses the machine: `jobs` runs at a time, each on its own thread, and
+/// each run's matrix products and convolutions on up to `threads` threads
+/// ([`kestrel_nn::set_parallelism`]).
+///
+/// One thread per run is the default and the fastest use of the cores when there are at least
+/// as many runs as cores. A single long run (a corridor CNN) goes faster with `threads: 2`. A
+/// run is deterministic for a given thread count, but the count is part of its numerics: a
+/// convolution's weight gradient is summed per chunk of the batch, so one and two threads
+/// round differently.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Workers {
+    /// Runs at a time (at least 1).
+    pub jobs: usize,
+    /// Threads per run (at least 1).
+    pub threads: usize,
+}
+
+impl Workers {
+    /// `jobs` runs at a time, one thread each.
+    pub fn new(jobs: usize) -> Self {
+        Self { jobs, threads: 1 }
+    }
+
+    /// The same, with `threads` threads per run.
+    #[must_use]
+    pub fn with_threads(self, threads: usize) -> Self {
+        Self { threads, ..self }
+    }
+
+    fn parallelism(self) -> kestrel_nn::Parallelism {
+        match self.threads {
+            0 | 1 => kestrel_nn::Parallelism::Sequential,
+            n => kestrel_nn::Parallelism::Rayon(n),
+        }
+    }
+}
+
+/// Runs `jobs`, `workers.jobs` at a time (each on its own thread, with `workers.threads` for
+/// its products). Every job runs even if another fails; the failures are returned together.
+pub fn run_jobs(
+    jobs: &[Job],
+    workers: Workers,
+    progress: &Progress,
+) -> Result<BatchSummary, Error> {
     let t0 = Instant::now();
     let next = AtomicUsize::new(0);
     let results: Mutex<BTreeMap<usize, Result<Status, Error>>> = Mutex::new(BTreeMap::new());
-    let workers = parallel.clamp(1, jobs.len().max(1));
+    let par = workers.parallelism();
+    let nworkers = workers.jobs.clamp(1, jobs.len().max(1));
     std::thread::scope(|s| {
-        for _ in 0..workers {
+        for _ in 0..nworkers {
             s.spawn(|| {
+                kestrel_nn::set_parallelism(par);
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(job) = jobs.get(i) else { break };

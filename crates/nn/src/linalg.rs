@@ -36,6 +36,20 @@ pub fn parallelism() -> Parallelism {
     PARALLELISM.with(Cell::get)
 }
 
+/// Runs `f` with [`Parallelism::Sequential`] on the calling thread, restoring the previous
+/// setting afterwards (also when `f` panics): the per-chunk work of a batch-parallel layer.
+pub(crate) fn sequentially<R>(f: impl FnOnce() -> R) -> R {
+    struct Restore(Parallelism);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            set_parallelism(self.0);
+        }
+    }
+    let _restore = Restore(parallelism());
+    set_parallelism(Parallelism::Sequential);
+    f()
+}
+
 fn faer_par() -> Par {
     match parallelism() {
         Parallelism::Sequential => Par::Seq,

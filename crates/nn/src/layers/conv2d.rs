@@ -1,5 +1,6 @@
 //! [`Conv2d`]: a 2-d convolution as im2col (see [`super::im2col`]) plus one GEMM per image, with
-//! its backward pass and forward-mode derivative.
+//! its backward pass and forward-mode derivative; batch-parallel over images when the calling
+//! thread allows more than one thread.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -7,9 +8,10 @@ use rand_chacha::ChaCha8Rng;
 use super::im2col::{ConvGeom, Phases, fold, split_phases, unfold};
 use crate::error::{NnError, Result, shape_err};
 use crate::init::{Init, init_params};
-use crate::linalg::gemm;
+use crate::linalg::{Parallelism, gemm, parallelism, sequentially};
 use crate::params::Param;
 use crate::tensor::Tensor;
+use crate::tensor::{give_buf, take_buf_dirty};
 
 /// A 2-d convolution (cross-correlation, as `torch.nn.Conv2d`) with stride and zero padding.
 /// Input `[batch, in_channels, h, w]`, weight `[out_channels, in_channels, kh, kw]`, bias
@@ -46,6 +48,116 @@ fn sum_wide(xs: &[f32]) -> f32 {
         *a += v;
     }
     acc.iter().sum()
+}
+
+/// How many chunks the convolutions of a batch of `b` images are split into: the calling
+/// thread's [`crate::Parallelism`], at most one chunk per image.
+fn batch_threads(b: usize) -> usize {
+    match parallelism() {
+        Parallelism::Sequential => 1,
+        Parallelism::Rayon(0) => rayon::current_num_threads(),
+        Parallelism::Rayon(n) => n,
+    }
+    .clamp(1, b.max(1))
+}
+
+/// The per-image loops of one convolution's geometry, shared by the one-thread path and each
+/// chunk of the batch-parallel path.
+#[derive(Clone, Copy)]
+struct Images {
+    g: ConvGeom,
+    ph: Option<Phases>,
+    oc: usize,
+}
+
+impl Images {
+    /// `out = conv(x, w) + bias` for the images of `x`, unfolding each into the scratch `cm`.
+    /// If `kept`, each image's unfolding source is stored there (for backward); otherwise
+    /// `tmp` holds one image's phase split when there are phases.
+    #[allow(clippy::too_many_arguments)]
+    fn forward(
+        self,
+        x: &[f32],
+        w: &[f32],
+        bias: Option<&[f32]>,
+        cm: &mut [f32],
+        mut kept: Option<&mut [f32]>,
+        tmp: &mut [f32],
+        out: &mut [f32],
+    ) {
+        let Self { g, ph, oc } = self;
+        let (ckk, ohw) = (g.ckk(), g.ohw());
+        let (in_per, src_per) = (g.c * g.h * g.w, Conv2d::src_len(g));
+        for (n, (xn, o)) in x
+            .chunks_exact(in_per)
+            .zip(out.chunks_exact_mut(oc * ohw))
+            .enumerate()
+        {
+            let src: &[f32] = match (kept.as_deref_mut(), ph) {
+                (Some(k), _) => {
+                    let sn = &mut k[n * src_per..(n + 1) * src_per];
+                    match ph {
+                        Some(ph) => split_phases(xn, g, ph, sn),
+                        None => sn.copy_from_slice(xn),
+                    }
+                    sn
+                }
+                // Without a phase split, inference unfolds straight from the input.
+                (None, Some(ph)) => {
+                    let sn = &mut tmp[..src_per];
+                    split_phases(xn, g, ph, sn);
+                    sn
+                }
+                (None, None) => xn,
+            };
+            unfold(src, g, ph, cm);
+            match bias {
+                Some(bias) => {
+                    for (r, &bv) in o.chunks_exact_mut(ohw).zip(bias) {
+                        r.fill(bv);
+                    }
+                }
+                None => o.fill(0.0),
+            }
+            gemm(oc, ohw, ckk, w, false, cm, false, o, true, 1.0);
+        }
+    }
+
+    /// The backward pass of the images whose unfolding sources are `srcs` and output gradients
+    /// `gout`: `params` (dW, db) accumulate, `dx` receives the input gradient (zeroed by the
+    /// caller when there are no phases, see [`fold`]).
+    #[allow(clippy::too_many_arguments)]
+    fn backward(
+        self,
+        w: &[f32],
+        srcs: &[f32],
+        gout: &[f32],
+        mut params: Option<(&mut [f32], &mut [f32])>,
+        mut dx: Option<&mut [f32]>,
+        cm: &mut [f32],
+        dcols: &mut [f32],
+        pbuf: &mut [f32],
+    ) {
+        let Self { g, ph, oc } = self;
+        let (ckk, ohw) = (g.ckk(), g.ohw());
+        let (in_per, src_per) = (g.c * g.h * g.w, Conv2d::src_len(g));
+        for (n, gn) in gout.chunks_exact(oc * ohw).enumerate() {
+            if let Some((dw, db)) = params.as_mut() {
+                // dW += dY · colsᵀ (the image unfolded again, into the L2-sized scratch).
+                unfold(&srcs[n * src_per..(n + 1) * src_per], g, ph, cm);
+                gemm(oc, ckk, ohw, gn, false, cm, true, dw, true, 1.0);
+                for (d, r) in db.iter_mut().zip(gn.chunks_exact(ohw)) {
+                    *d += sum_wide(r);
+                }
+            }
+            let Some(dx) = dx.as_deref_mut() else {
+                continue;
+            };
+            let dxn = &mut dx[n * in_per..(n + 1) * in_per];
+            gemm(ckk, ohw, oc, w, true, gn, false, dcols, false, 1.0);
+            fold(dcols, g, ph, pbuf, dxn);
+        }
+    }
 }
 
 impl Conv2d {
@@ -202,6 +314,13 @@ impl Conv2d {
     /// Per-image GEMMs were measured against one GEMM over the whole batch (`[c*kh*kw,
     /// batch*oh*ow]` columns): faer ran the per-image products of the 150×150 Nature CNN at
     /// ~100–125 GFLOP/s and the batched ones at ~65, so the batch is not folded in.
+    ///
+    /// With more than one thread ([`crate::set_parallelism`]) the batch is split into one
+    /// contiguous chunk of images per thread (see [`batch_threads`]), each running the same
+    /// sequential per-image products with its own scratch: a per-image product is too small
+    /// for faer to split well (two threads ran the 150×150 Nature CNN step at 0.96× the
+    /// one-thread time). The output is bit-identical to the one-thread output.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn apply(
         &self,
         x: &[f32],
@@ -217,10 +336,11 @@ impl Conv2d {
         let per = ckk * ohw;
         let ph = Phases::new(g);
         let src_per = Self::src_len(g);
+        let threads = batch_threads(b);
         let src_len = match (keep, ph) {
             (true, _) => b * src_per,
-            (false, Some(_)) => src_per,
-            (false, None) => 0,
+            (false, Some(_)) if threads == 1 => src_per,
+            (false, _) => 0,
         };
         let need = per + src_len;
         if cols.len() < need {
@@ -228,32 +348,42 @@ impl Conv2d {
         }
         let (cm, sbuf) = cols.split_at_mut(per);
         let in_per = g.c * g.h * g.w;
-        for n in 0..b {
-            let xn = &x[n * in_per..(n + 1) * in_per];
-            // Without a phase split, inference unfolds straight from the input.
-            let src: &[f32] = if keep || ph.is_some() {
-                let at = if keep { n * src_per } else { 0 };
-                let sn = &mut sbuf[at..at + src_per];
-                match ph {
-                    Some(ph) => split_phases(xn, g, ph, sn),
-                    None => sn.copy_from_slice(xn),
-                }
-                sn
+        let (x, out) = (&x[..b * in_per], &mut out[..b * oc * ohw]);
+        let images = Images { g, ph, oc };
+        if threads == 1 {
+            let (kept, tmp) = if keep {
+                (Some(&mut sbuf[..b * src_per]), &mut [][..])
             } else {
-                xn
+                (None, &mut sbuf[..src_len])
             };
-            unfold(src, g, ph, cm);
-            let o = &mut out[n * oc * ohw..(n + 1) * oc * ohw];
-            match bias {
-                Some(bias) => {
-                    for (r, &bv) in o.chunks_exact_mut(ohw).zip(bias) {
-                        r.fill(bv);
-                    }
-                }
-                None => o.fill(0.0),
-            }
-            gemm(oc, ohw, ckk, w, false, cm, false, o, true, 1.0);
+            images.forward(x, w, bias, cm, kept, tmp, out);
+            return Ok(());
         }
+        let chunk = b.div_ceil(threads);
+        let mut kept = if keep {
+            sbuf[..b * src_per]
+                .chunks_mut(chunk * src_per)
+                .map(Some)
+                .collect::<Vec<_>>()
+        } else {
+            (0..threads).map(|_| None).collect()
+        };
+        let tmp_len = if !keep && ph.is_some() { src_per } else { 0 };
+        rayon::scope(|s| {
+            for ((xc, oc_), kc) in x
+                .chunks(chunk * in_per)
+                .zip(out.chunks_mut(chunk * oc * ohw))
+                .zip(kept.drain(..))
+            {
+                s.spawn(move |_| {
+                    let mut cm = take_buf_dirty(per);
+                    let mut tmp = take_buf_dirty(tmp_len);
+                    sequentially(|| images.forward(xc, w, bias, &mut cm, kc, &mut tmp, oc_));
+                    give_buf(cm);
+                    give_buf(tmp);
+                });
+            }
+        });
         Ok(())
     }
 
@@ -323,8 +453,14 @@ impl Conv2d {
         let ph = Phases::new(g);
         let src_per = Self::src_len(g);
         let in_per = g.c * g.h * g.w;
+        let plen = match (need_input, ph) {
+            (true, Some(p)) => p.len(g),
+            _ => 0,
+        };
+        let dcols_len = if need_input { per } else { 0 };
         // `cols` holds the forward pass's one-image scratch, then every image's source.
         let (cm, srcs) = self.cols.split_at_mut(per);
+        let srcs = &srcs[..b * src_per];
         // With phases every value of `dx` is written by `merge_phases`; otherwise `col2im` adds.
         let mut dx = need_input.then(|| {
             if ph.is_some() {
@@ -333,56 +469,65 @@ impl Conv2d {
                 Tensor::zeros_pooled(&self.in_shape)
             }
         });
-        // Overwritten by each (non-accumulating) product.
-        let mut dcols = crate::tensor::take_buf_dirty(if need_input { per } else { 0 });
-        let mut pbuf = crate::tensor::take_buf_dirty(match (need_input, ph) {
-            (true, Some(p)) => p.len(g),
-            _ => 0,
+        let images = Images { g, ph, oc };
+        let w = self.weight.value.data();
+        let threads = batch_threads(b);
+        if threads == 1 {
+            // Overwritten by each (non-accumulating) product.
+            let mut dcols = take_buf_dirty(dcols_len);
+            let mut pbuf = take_buf_dirty(plen);
+            let params =
+                need_params.then(|| (self.weight.grad.data_mut(), self.bias.grad.data_mut()));
+            let dxs = dx.as_mut().map(Tensor::data_mut);
+            images.backward(w, srcs, gout.data(), params, dxs, cm, &mut dcols, &mut pbuf);
+            give_buf(dcols);
+            give_buf(pbuf);
+            return Ok(dx);
+        }
+        // One chunk of images per thread, each with its own partial dW and db (zeroed), added
+        // into the gradients in chunk order afterwards: deterministic for a given thread count.
+        let chunk = b.div_ceil(threads);
+        let nchunks = b.div_ceil(chunk);
+        let plen_w = if need_params { oc * ckk } else { 0 };
+        let plen_b = if need_params { oc } else { 0 };
+        let mut partials: Vec<(Vec<f32>, Vec<f32>)> = (0..nchunks)
+            .map(|_| (vec![0.0; plen_w], vec![0.0; plen_b]))
+            .collect();
+        let mut dx_chunks: Vec<Option<&mut [f32]>> = match dx.as_mut() {
+            Some(d) => d.data_mut().chunks_mut(chunk * in_per).map(Some).collect(),
+            None => (0..nchunks).map(|_| None).collect(),
+        };
+        rayon::scope(|s| {
+            for (((sc, gc), (pw, pb)), dc) in srcs
+                .chunks(chunk * src_per)
+                .zip(gout.data().chunks(chunk * oc * ohw))
+                .zip(partials.iter_mut())
+                .zip(dx_chunks.drain(..))
+            {
+                s.spawn(move |_| {
+                    let mut cm = take_buf_dirty(per);
+                    let mut dcols = take_buf_dirty(dcols_len);
+                    let mut pbuf = take_buf_dirty(plen);
+                    let params = need_params.then_some((&mut pw[..], &mut pb[..]));
+                    sequentially(|| {
+                        images.backward(w, sc, gc, params, dc, &mut cm, &mut dcols, &mut pbuf);
+                    });
+                    give_buf(cm);
+                    give_buf(dcols);
+                    give_buf(pbuf);
+                });
+            }
         });
-        for (n, gn) in gout.data().chunks_exact(oc * ohw).enumerate() {
-            if need_params {
-                // dW += dY · colsᵀ (the image unfolded again, into the L2-sized scratch).
-                unfold(&srcs[n * src_per..(n + 1) * src_per], g, ph, cm);
-                gemm(
-                    oc,
-                    ckk,
-                    ohw,
-                    gn,
-                    false,
-                    cm,
-                    true,
-                    self.weight.grad.data_mut(),
-                    true,
-                    1.0,
-                );
-                for (d, r) in self
-                    .bias
-                    .grad
-                    .data_mut()
-                    .iter_mut()
-                    .zip(gn.chunks_exact(ohw))
-                {
-                    *d += sum_wide(r);
+        if need_params {
+            for (pw, pb) in &partials {
+                for (d, &v) in self.weight.grad.data_mut().iter_mut().zip(pw) {
+                    *d += v;
+                }
+                for (d, &v) in self.bias.grad.data_mut().iter_mut().zip(pb) {
+                    *d += v;
                 }
             }
-            let Some(dx) = dx.as_mut() else { continue };
-            let dxn = &mut dx.data_mut()[n * in_per..(n + 1) * in_per];
-            gemm(
-                ckk,
-                ohw,
-                oc,
-                self.weight.value.data(),
-                true,
-                gn,
-                false,
-                &mut dcols,
-                false,
-                1.0,
-            );
-            fold(&dcols, g, ph, &mut pbuf, dxn);
         }
-        crate::tensor::give_buf(dcols);
-        crate::tensor::give_buf(pbuf);
         Ok(dx)
     }
 
@@ -511,6 +656,42 @@ mod tests {
             // Inference and JVP forward.
             let (yj, _) = conv.jvp(&x, &Tensor::zeros(x.shape()), None).unwrap();
             prop_assert_eq!(yj.data(), y.data());
+        }
+
+        /// The batch-parallel path (2 or 3 threads, batches that do and do not divide evenly):
+        /// output and input gradient bit-identical to one thread, dW and db equal up to the
+        /// summation order, and the same again on a second run (determinism per thread count).
+        #[test]
+        fn conv_batch_parallel_matches_sequential(
+            b in 2usize..8, c in 1usize..3, oc in 1usize..4, k in 1usize..5, s in 1usize..4,
+            p in 0usize..2, extra in 0usize..7, threads in 2usize..4, seed in 0u64..1000,
+        ) {
+            let h = k + extra;
+            let x = Tensor::randn(&[b, c, h, h + 1], seed + 1);
+            let run = |par: crate::Parallelism| {
+                let mut conv = Conv2d::with_init(c, oc, (k, k), s, p, Init::UniformFanIn, seed).unwrap();
+                let (oh, ow) = conv.output_size(h, h + 1).unwrap();
+                let gy = Tensor::randn(&[b, oc, oh, ow], seed + 2);
+                crate::set_parallelism(par);
+                let y = conv.forward(&x).unwrap();
+                let dx = conv.backward(&gy).unwrap();
+                let dx_only = conv.backward_opt(&gy, true, false).unwrap().unwrap();
+                let (yi, _) = conv.jvp(&x, &Tensor::zeros(x.shape()), None).unwrap();
+                crate::set_parallelism(crate::Parallelism::Sequential);
+                (y, dx, dx_only, yi, conv.weight.grad.clone(), conv.bias.grad.clone())
+            };
+            let one = run(crate::Parallelism::Sequential);
+            let par = run(crate::Parallelism::Rayon(threads));
+            prop_assert_eq!(one.0.data(), par.0.data());
+            prop_assert_eq!(one.1.data(), par.1.data());
+            prop_assert_eq!(one.2.data(), par.2.data());
+            prop_assert_eq!(one.3.data(), par.3.data());
+            for (a, b) in one.4.data().iter().zip(par.4.data()).chain(one.5.data().iter().zip(par.5.data())) {
+                prop_assert!((a - b).abs() <= 1e-5 * (1.0 + a.abs()), "{} vs {}", a, b);
+            }
+            let again = run(crate::Parallelism::Rayon(threads));
+            prop_assert_eq!(par.4.data(), again.4.data());
+            prop_assert_eq!(par.5.data(), again.5.data());
         }
     }
 }
