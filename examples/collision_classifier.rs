@@ -4,7 +4,7 @@
 //! the output directory.
 //!
 //! ```text
-//! cargo run --release --example collision_classifier -- [--quick] [--by-image] [--seed S] [--epochs N] [--out DIR] [static|dynamic]...
+//! cargo run --release --example collision_classifier -- [--quick] [--by-image] [--seed S] [--epochs N] [--positive-weight W] [--threads T] [--out DIR] [static|dynamic]...
 //! ```
 //!
 //! Without a corridor argument both run. `--quick` is [`ClassifierConfig::quick`] (48 × 48
@@ -23,6 +23,7 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
     let mut by_image = false;
     let mut seed = None;
     let mut epochs = None;
+    let mut weight = None;
     let mut out = PathBuf::from("runs/classifier");
     let mut which = Vec::new();
     let mut args = std::env::args().skip(1);
@@ -37,6 +38,22 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
                         .ok_or("--epochs needs a value")?
                         .parse::<usize>()?,
                 );
+            }
+            "--positive-weight" => {
+                weight = Some(
+                    args.next()
+                        .ok_or("--positive-weight needs a value")?
+                        .parse::<f32>()?,
+                );
+            }
+            "--threads" => {
+                let t = args
+                    .next()
+                    .ok_or("--threads needs a value")?
+                    .parse::<usize>()?;
+                if t > 1 {
+                    kestrel::nn::set_parallelism(kestrel::nn::Parallelism::Rayon(t));
+                }
             }
             "--out" => out = PathBuf::from(args.next().ok_or("--out needs a directory")?),
             "static" => which.push(false),
@@ -61,12 +78,19 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
             cfg.epochs = e;
         }
         cfg.by_image = by_image;
-        let name = match (dynamic, by_image) {
+        if let Some(w) = weight {
+            cfg.positive_weight = w;
+        }
+        let mut name = match (dynamic, by_image) {
             (false, false) => "static",
             (true, false) => "dynamic",
             (false, true) => "static-by-image",
             (true, true) => "dynamic-by-image",
-        };
+        }
+        .to_string();
+        if cfg.positive_weight != 1.0 {
+            name.push_str(&format!("-w{}", cfg.positive_weight));
+        }
         let r = run(&cfg)?;
         let c = r.test;
         let [acc, prec, rec] = c.intervals();

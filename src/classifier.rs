@@ -64,6 +64,11 @@ pub struct ClassifierConfig {
     /// shuffled and cut 80/10/10 by sample, so neighbouring frames of one approach can land
     /// on both sides, as they can in the thesis's split of its image set.
     pub by_image: bool,
+    /// Weight of a collision frame in the cross-entropy (ours; 1 = the plain loss). Our
+    /// reckless flights are longer than the thesis's, so positives are about 4% of the
+    /// frames against its 14% (1 445 of 10 392); a weight of 3.5 gives them the thesis's
+    /// share of the loss. The loss stays the batch mean of the weighted terms.
+    pub positive_weight: f32,
 }
 
 impl ClassifierConfig {
@@ -80,6 +85,7 @@ impl ClassifierConfig {
             lr: 1e-4,
             seed: 6000,
             by_image: false,
+            positive_weight: 1.0,
         }
     }
 
@@ -108,6 +114,9 @@ impl ClassifierConfig {
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return Err(bad("lr must be positive"));
+        }
+        if !(self.positive_weight.is_finite() && self.positive_weight > 0.0) {
+            return Err(bad("positive_weight must be positive and finite"));
         }
         Ok(())
     }
@@ -350,7 +359,15 @@ pub fn run(cfg: &ClassifierConfig) -> Result<ClassifierReport, BoxError> {
             let (x, y) = batch(&train, chunk)?;
             net.zero_grad();
             let logits = net.forward(&x)?;
-            let loss = kestrel_nn::loss::softmax_cross_entropy(&logits, &y)?;
+            let loss = if cfg.positive_weight == 1.0 {
+                kestrel_nn::loss::softmax_cross_entropy(&logits, &y)?
+            } else {
+                let w: Vec<f32> = y
+                    .iter()
+                    .map(|&l| if l == 1 { cfg.positive_weight } else { 1.0 })
+                    .collect();
+                kestrel_nn::loss::weighted_softmax_cross_entropy(&logits, &y, &w)?
+            };
             net.backward_params(&loss.grad)?;
             adam.step(&mut net)?;
             sum += f64::from(loss.value) * chunk.len() as f64;
@@ -428,5 +445,11 @@ mod tests {
         let mut c = ClassifierConfig::quick(false);
         c.episodes = [10, 0, 2];
         assert!(run(&c).is_err());
+        for w in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            let mut c = ClassifierConfig::quick(false);
+            c.positive_weight = w;
+            let e = run(&c).unwrap_err().to_string();
+            assert!(e.contains("positive_weight"), "{e}");
+        }
     }
 }
