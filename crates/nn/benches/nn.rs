@@ -257,11 +257,48 @@ fn bench_cnn(c: &mut Criterion) {
     g.finish();
 }
 
+/// Each convolution of the 150 × 150 Nature CNN alone at batch 64 (forward, then backward
+/// with input and weight gradients, as in a DQN step; conv 1 also needs no input gradient
+/// there, but the bench keeps the three alike), on one thread and on two
+/// (`kestrel_nn::set_parallelism`: the batch split into one chunk of images per thread).
+fn bench_conv_layers(c: &mut Criterion) {
+    use kestrel_nn::{Conv2d, Parallelism, set_parallelism};
+    let mut g = c.benchmark_group("nn");
+    g.sample_size(10);
+    for (name, ic, oc, k, s, hw) in [
+        ("conv1_8x8s4_150", 1, 32, 8, 4, 150),
+        ("conv2_4x4s2_36", 32, 64, 4, 2, 36),
+        ("conv3_3x3s1_17", 64, 64, 3, 1, 17),
+    ] {
+        let mut conv = Conv2d::new(ic, oc, k, s, 0, 0).expect("conv");
+        let x = Tensor::rand_uniform(&[64, ic, hw, hw], 0.0, 1.0, 4);
+        let (oh, ow) = conv.output_size(hw, hw).expect("size");
+        let gy = Tensor::rand_uniform(&[64, oc, oh, ow], -1.0, 1.0, 5);
+        let flops = 3 * 2 * (64 * oc * oh * ow * ic * k * k) as u64;
+        g.throughput(Throughput::Elements(flops));
+        for (suffix, par) in [
+            ("", Parallelism::Sequential),
+            ("_2threads", Parallelism::Rayon(2)),
+        ] {
+            set_parallelism(par);
+            g.bench_function(format!("{name}_b64_fwd_bwd{suffix}"), |bch| {
+                bch.iter(|| {
+                    black_box(conv.forward(&x).expect("fwd"));
+                    black_box(conv.backward(&gy).expect("bwd"));
+                });
+            });
+        }
+        set_parallelism(Parallelism::Sequential);
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
     bench_td3,
     bench_mlp,
     bench_actor_inference,
-    bench_cnn
+    bench_cnn,
+    bench_conv_layers
 );
 criterion_main!(benches);
