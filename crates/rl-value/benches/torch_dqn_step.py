@@ -4,9 +4,11 @@
    (the PER sum-tree sampling of the Rust bench is replaced by a uniform index draw and
    given weights: the anchor measures the network step only).
 2. Multi-input net: Nature CNN on 1 x 150 x 150 (+ linear 9 -> 16 + ReLU), concat,
-   linear -> 6, batch 32.
+   linear -> 6, batch 32; then batch 64 (the corridor's step) on one thread and on two
+   (torch.set_num_threads(2)), beside `cnn/ddqn_step_multi_input_cnn_150_b64_frames` and its
+   `_2threads` twin (ours samples a `FrameReplay` of u8 frames, this a float tensor).
 
-Single-threaded (torch.set_num_threads(1)), as the Rust bench. Prints mean time per step.
+Single-threaded (torch.set_num_threads(1)), as the Rust bench, except the last line. Prints mean time per step.
 Run: /work/main/.venv-anchors/bin/python crates/rl-value/benches/torch_dqn_step.py
 """
 import time
@@ -78,3 +80,9 @@ q, tgt = mlp(), mlp()
 bench("mlp4x512_b64", q, tgt, torch.rand(20_000, 9), 64, 300)
 q, tgt = Multi(), Multi()
 bench("multi_input_cnn_150_b32", q, tgt, (torch.rand(2_000, 1, 150, 150), torch.rand(2_000, 9)), 32, 10)
+data = (torch.rand(2_000, 1, 150, 150), torch.rand(2_000, 9))
+q, tgt = Multi(), Multi()
+bench("multi_input_cnn_150_b64", q, tgt, data, 64, 10)
+torch.set_num_threads(2)
+q, tgt = Multi(), Multi()
+bench("multi_input_cnn_150_b64_2threads", q, tgt, data, 64, 10)
