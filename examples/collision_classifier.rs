@@ -89,7 +89,7 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         }
         .to_string();
         if cfg.positive_weight != 1.0 {
-            name.push_str(&format!("-w{}", cfg.positive_weight));
+            name = format!("{name}-w{}", cfg.positive_weight);
         }
         let r = run(&cfg)?;
         let c = r.test;

@@ -20,6 +20,7 @@ use std::path::Path;
 
 use kestrel_core::stats::{mean, std_dev};
 use kestrel_core::{Env, Info, Step};
+use rand::{Rng, SeedableRng};
 
 use crate::error::{BoxError, Error};
 use crate::policy::Policy;
@@ -27,13 +28,19 @@ use crate::registry::{AnyEnv, make_env};
 use crate::train::RunSpec;
 
 /// What to evaluate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EvalOptions {
     /// Episodes.
     pub episodes: usize,
     /// Episode `k` resets with `seed + k`. The default is far from the training seeds'
     /// env streams.
     pub seed: u64,
+    /// Discrete actions only: the probability of a uniformly random action instead of the
+    /// greedy one (0, the default, is greedy; 0.05 is the Atari test protocol of Mnih et al.
+    /// 2015). A diagnostic of greedy loops: a policy that repeats itself in a state its argmax
+    /// cannot leave is freed by a little noise, a poor Q-function is not. The random draws
+    /// come from `seed`, so the evaluation stays deterministic.
+    pub epsilon: f64,
 }
 
 impl Default for EvalOptions {
@@ -41,6 +48,7 @@ impl Default for EvalOptions {
         Self {
             episodes: 100,
             seed: 1_000_000_007,
+            epsilon: 0.0,
         }
     }
 }
@@ -185,15 +193,47 @@ where
     Ok(out)
 }
 
-/// Plays `opts.episodes` greedy episodes of `policy` on the registered env `env`.
+/// Plays `opts.episodes` greedy (or ε-greedy, [`EvalOptions::epsilon`]) episodes of
+/// `policy` on the registered env `env`.
 pub fn evaluate_policy(
     policy: &mut Policy,
     env: &str,
     opts: &EvalOptions,
 ) -> Result<Vec<EpisodeResult>, BoxError> {
+    let eps = opts.epsilon;
+    if !(0.0..=1.0).contains(&eps) {
+        return Err(format!("epsilon must be in [0, 1], got {eps}").into());
+    }
     match make_env(env)? {
-        AnyEnv::Discrete(mut e) => play(e.as_mut(), |o| policy.discrete(o), opts),
-        AnyEnv::Continuous(mut e) => play(e.as_mut(), |o| policy.continuous(o), opts),
+        AnyEnv::Discrete(mut e) => {
+            let n = match e.action_space() {
+                kestrel_core::Space::Discrete(n) => *n,
+                other => return Err(format!("a discrete env with action space {other:?}").into()),
+            };
+            // A stream of its own: the env's resets use `seed + k`.
+            let mut rng = kestrel_core::KRng::seed_from_u64(opts.seed ^ 0x5eed_e951_0000_0000);
+            play(
+                e.as_mut(),
+                |o| {
+                    let greedy = policy.discrete(o)?;
+                    if eps > 0.0 && rng.random::<f64>() < eps {
+                        Ok(rng.random_range(0..n))
+                    } else {
+                        Ok(greedy)
+                    }
+                },
+                opts,
+            )
+        }
+        AnyEnv::Continuous(mut e) => {
+            if eps > 0.0 {
+                return Err(format!(
+                    "epsilon applies to discrete actions; {env} has continuous ones"
+                )
+                .into());
+            }
+            play(e.as_mut(), |o| policy.continuous(o), opts)
+        }
     }
 }
 

@@ -97,9 +97,15 @@ enum Command {
         /// Episode `k` resets the env with seed `seed + k`.
         #[arg(long, default_value_t = EvalOptions::default().seed)]
         seed: u64,
-        /// Where to write the per-episode CSV (default: RUN_DIR/eval-seed<S>-<K>.csv).
+        /// Where to write the per-episode CSV (default: RUN_DIR/eval-seed<S>-<K>.csv, or
+        /// eval-seed<S>-<K>-eps<E>.csv with --epsilon).
         #[arg(long)]
         csv: Option<PathBuf>,
+        /// Discrete actions: a uniformly random action with this probability instead of the
+        /// greedy one (default 0; 0.05 is the Atari test protocol), a diagnostic of greedy
+        /// loops.
+        #[arg(long, default_value_t = 0.0)]
+        epsilon: f64,
     },
     /// Reproduce a paper (or `all`): every cell × seed, then the report with the paper's
     /// numbers beside ours.
@@ -314,7 +320,8 @@ fn main() -> ExitCode {
             episodes,
             seed,
             csv,
-        }) => eval(&run_dir, episodes, seed, csv),
+            epsilon,
+        }) => eval(&run_dir, episodes, seed, epsilon, csv),
         Some(Command::Reproduce { paper, run }) => reproduce(&paper, &run),
         Some(Command::Report { dirs, out }) => report(&dirs, out),
         Some(Command::Sweep {
@@ -452,10 +459,27 @@ fn main_job() -> CliResult {
     reproduce("all", &run)
 }
 
-fn eval(dir: &std::path::Path, episodes: usize, seed: u64, csv: Option<PathBuf>) -> CliResult {
-    let summary = evaluate_run(dir, &EvalOptions { episodes, seed })?;
+fn eval(
+    dir: &std::path::Path,
+    episodes: usize,
+    seed: u64,
+    epsilon: f64,
+    csv: Option<PathBuf>,
+) -> CliResult {
+    let opts = EvalOptions {
+        episodes,
+        seed,
+        epsilon,
+    };
+    let summary = evaluate_run(dir, &opts)?;
     print!("{}", summary.table());
-    let path = csv.unwrap_or_else(|| dir.join(format!("eval-seed{seed}-{episodes}.csv")));
+    let path = csv.unwrap_or_else(|| {
+        if epsilon > 0.0 {
+            dir.join(format!("eval-seed{seed}-{episodes}-eps{epsilon}.csv"))
+        } else {
+            dir.join(format!("eval-seed{seed}-{episodes}.csv"))
+        }
+    });
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)?;
     }

@@ -327,6 +327,54 @@ fn eval_works_on_a_run_of_every_family_and_is_deterministic() {
 }
 
 #[test]
+fn epsilon_eval_is_deterministic_and_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = train(dir.path(), "dqn", "cartpole", "dqn", "cartpole");
+    let rd = run_dir.to_str().unwrap();
+    let csv = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let eval = |eps: &str, out: &str| {
+        run(&[
+            "eval",
+            rd,
+            "--episodes",
+            "5",
+            "--seed",
+            "7",
+            "--epsilon",
+            eps,
+            "--csv",
+            out,
+        ]);
+        text(std::path::Path::new(out))
+    };
+    let greedy = eval("0", &csv("g.csv"));
+    let random = eval("1", &csv("r1.csv"));
+    assert_eq!(
+        eval("1", &csv("r2.csv")),
+        random,
+        "epsilon eval is not deterministic"
+    );
+    // Uniformly random actions on CartPole end in about 22 steps on average; whatever the
+    // short run learned, five fully random episodes are not its greedy ones.
+    assert_ne!(random, greedy);
+    let lengths: Vec<f64> = random
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
+        .collect();
+    let mean = lengths.iter().sum::<f64>() / lengths.len() as f64;
+    assert!(
+        (8.0..60.0).contains(&mean),
+        "random CartPole episodes of mean length {mean}"
+    );
+    let e = fails(&["eval", rd, "--epsilon", "1.5"]);
+    assert!(e.contains("epsilon"), "{e}");
+    let cont = train(dir.path(), "td3", "pendulum", "td3", "fast");
+    let e = fails(&["eval", cont.to_str().unwrap(), "--epsilon", "0.05"]);
+    assert!(e.contains("discrete"), "{e}");
+}
+
+#[test]
 fn unknown_names_list_the_valid_ones() {
     let e = fails(&["reproduce", "nope"]);
     assert!(
