@@ -326,6 +326,59 @@ fn eval_works_on_a_run_of_every_family_and_is_deterministic() {
     assert!(e.contains("run.toml"), "{e}");
 }
 
+/// A trained discrete corridor cell is also flown ε-greedily (`EPS_TEST`): its `eps_` metrics
+/// are in `metrics.json`, and its flights are rows of `eval-episodes.csv` under their own
+/// layout name, next to the greedy ones.
+#[test]
+fn corridor_value_cells_get_an_epsilon_test() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    run(&[
+        "reproduce",
+        "corridor",
+        "--quick",
+        "--cell",
+        "ddqn",
+        "--seeds",
+        "1",
+        "--steps",
+        "300",
+        "--eval-every",
+        "0",
+        "--instances",
+        "3",
+        "--jobs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let run_dir = out.join("corridor/ddqn/seed-5000");
+    let metrics = text(&run_dir.join("metrics.json"));
+    for key in [
+        "eps_goal",
+        "eps_level_1",
+        "eps_collision",
+        "eps_timeout",
+        "eps_steps",
+    ] {
+        assert!(
+            metrics.contains(&format!("\"{key}\"")),
+            "{key} missing: {metrics}"
+        );
+    }
+    let csv = text(&run_dir.join("eval-episodes.csv"));
+    let rows = |layout: &str| {
+        csv.lines()
+            .filter(|l| l.split(',').nth(2) == Some(layout))
+            .count()
+    };
+    assert_eq!(
+        (rows("training"), rows("training-eps0.05")),
+        (3, 3),
+        "{csv}"
+    );
+}
+
 #[test]
 fn epsilon_eval_is_deterministic_and_checked() {
     let dir = tempfile::tempdir().unwrap();

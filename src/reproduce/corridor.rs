@@ -71,6 +71,7 @@ use nalgebra::Vector3;
 
 use super::{Budget, Cell, Claim, EvalContext, Evaluation, Metric, Paper, Unit};
 use crate::error::{BoxError, Error, read_text, write_atomic};
+use crate::policy::Policy;
 
 /// Root seed of the held-out evaluation layouts.
 pub const EVAL_SEED: u64 = 3_000_003;
@@ -132,7 +133,7 @@ fn cell(id: &str, label: &str, env: &str, algo: &str) -> Cell {
 
 /// The per-layout metrics of [`layout_metrics`]: key, label, unit, higher is better. The
 /// `shuffled_` ones are the dynamic cells' shuffled test layout.
-const METRICS: [(&str, &str, Unit, bool); 16] = [
+const METRICS: [(&str, &str, Unit, bool); 21] = [
     ("level_1", "level 1", Unit::Percent, true),
     ("level_2", "level 2", Unit::Percent, true),
     ("level_3", "level 3", Unit::Percent, true),
@@ -164,7 +165,38 @@ const METRICS: [(&str, &str, Unit, bool); 16] = [
         Unit::Steps,
         false,
     ),
+    // The ε-test of the value learners (`eps_`, see `EPS_TEST`), on the training layout.
+    ("eps_goal", "goal, ε = 0.05", Unit::Percent, true),
+    ("eps_level_1", "level 1, ε = 0.05", Unit::Percent, true),
+    (
+        "eps_collision",
+        "collisions, ε = 0.05",
+        Unit::Percent,
+        false,
+    ),
+    ("eps_timeout", "time limits, ε = 0.05", Unit::Percent, false),
+    ("eps_steps", "episode steps, ε = 0.05", Unit::Steps, false),
 ];
+
+/// The probability of a uniformly random action in the second, ε-greedy test of a discrete
+/// policy (the Atari test protocol of Mnih et al. 2015; ours, fixed before any run, not
+/// tuned). Greedy flights of a deterministic env can loop forever in a state their argmax
+/// cannot leave; the first full DDQN runs stalled so on up to 90% of the layouts, and 5%
+/// noise freed them (docs/results/corridor.md §3). The tables keep the greedy rows as the
+/// thesis's and show these beside them.
+pub const EPS_TEST: f64 = 0.05;
+
+/// The ε-greedy action of a flight: the greedy one, or with probability [`EPS_TEST`] the
+/// uniformly random one, both drawn from a fixed function of the layout seed and the step.
+fn eps_action(seed: u64, step: usize, greedy: usize) -> usize {
+    let h = kestrel_core::seed::splitmix64(seed ^ 0xe95_0000_0000 ^ ((step as u64) << 20));
+    let u = (h >> 11) as f64 / (1u64 << 53) as f64;
+    if u < EPS_TEST {
+        random_action(seed ^ 0xe95, step)
+    } else {
+        greedy
+    }
+}
 
 /// The paper's registry entry.
 pub fn paper() -> Paper {
@@ -567,6 +599,44 @@ where
     Ok(out)
 }
 
+/// The ε-greedy test of a discrete policy ([`EPS_TEST`]) through the same held-out layouts,
+/// its rows in the CSV under the layout name `training-eps0.05` (no picture).
+fn eps_flights<E>(
+    env: &mut E,
+    ctx: &EvalContext<'_>,
+    p: &mut Policy,
+    csv: &mut String,
+) -> Result<Vec<Flight>, Error>
+where
+    E: Env<Obs = Vec<f32>, Action = usize> + Pictured,
+{
+    let mut layout = 0u64;
+    let base = ctx.seed;
+    let mut no_svg = None;
+    fly_all(
+        env,
+        ctx,
+        "training-eps0.05",
+        &mut |_, o, step| {
+            if step == 0 {
+                layout += 1;
+            }
+            let g = p.discrete(o)?;
+            Ok(eps_action(base + layout - 1, step, g))
+        },
+        csv,
+        &mut no_svg,
+    )
+}
+
+/// The `eps_` metrics of an ε-test: goal, level 1, collisions, time limits, steps.
+fn eps_metrics(flights: &[Flight], levels: usize) -> BTreeMap<String, f64> {
+    layout_metrics(flights, levels, "eps_")
+        .into_iter()
+        .filter(|(k, _)| METRICS.iter().any(|m| m.0 == k))
+        .collect()
+}
+
 /// The uniformly random discrete action of step `step` of the flight from layout `seed`: a
 /// fixed function of both, so that the baseline is the same in every run.
 pub fn random_action(seed: u64, step: usize) -> usize {
@@ -653,14 +723,19 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
             } else {
                 let mut env = CorridorStatic::new(cfg).map_err(build)?;
                 match (policy.as_deref_mut(), algo.as_str()) {
-                    (Some(p), _) if p.is_discrete() => fly_all(
-                        &mut env,
-                        ctx,
-                        "training",
-                        &mut |_, o, _| p.discrete(o),
-                        &mut csv,
-                        &mut svg,
-                    )?,
+                    (Some(p), _) if p.is_discrete() => {
+                        let greedy = fly_all(
+                            &mut env,
+                            ctx,
+                            "training",
+                            &mut |_, o, _| p.discrete(o),
+                            &mut csv,
+                            &mut svg,
+                        )?;
+                        let eps = eps_flights(&mut env, ctx, p, &mut csv)?;
+                        ev.metrics.extend(eps_metrics(&eps, levels));
+                        greedy
+                    }
                     (Some(p), _) => {
                         return Err(Error::run(
                             dir,
@@ -740,6 +815,10 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
             )?;
             ev.metrics.extend(layout_metrics(&flights, levels, prefix));
             pictures.push((layout, svg.take()));
+            if prefix.is_empty() {
+                let eps = eps_flights(&mut env, ctx, p, &mut csv)?;
+                ev.metrics.extend(eps_metrics(&eps, levels));
+            }
         }
         Ok(())
     })();
@@ -797,6 +876,38 @@ mod tests {
         assert_eq!(m["shuffled_timeout"], 0.25);
         assert_eq!(m["shuffled_steps"], 155.0);
         assert!(layout_metrics(&[], 4, "").is_empty());
+        let e = eps_metrics(&f, 4);
+        let keys: Vec<&str> = e.keys().map(String::as_str).collect();
+        assert_eq!(
+            keys,
+            [
+                "eps_collision",
+                "eps_goal",
+                "eps_level_1",
+                "eps_steps",
+                "eps_timeout"
+            ]
+        );
+    }
+
+    /// The ε-test's noise: a random action on about 5% of the steps (a binomial 95% band over
+    /// 20 000 draws), deterministic, and the greedy action otherwise.
+    #[test]
+    fn eps_actions_are_five_percent_random() {
+        let (mut changed, n) = (0, 20_000usize);
+        for step in 0..n {
+            let seed = 3_000_003 + (step % 100) as u64;
+            let a = eps_action(seed, step / 100, 7);
+            assert_eq!(a, eps_action(seed, step / 100, 7));
+            if a != 7 {
+                assert!(a < DISCRETE_ACTIONS);
+                changed += 1;
+            }
+        }
+        // Every random draw differs from the impossible greedy action 7.
+        let rate = changed as f64 / n as f64;
+        let sd = (EPS_TEST * (1.0 - EPS_TEST) / n as f64).sqrt();
+        assert!((rate - EPS_TEST).abs() < 3.0 * sd, "rate {rate}");
     }
 
     /// Every claim names a metric and a cell; the quick envs are registered and reduce the
