@@ -239,20 +239,51 @@ pub fn evaluate_policy(
 
 /// Loads the policy of the run in `dir` and evaluates it on the run's env.
 pub fn evaluate_run(dir: &Path, opts: &EvalOptions) -> Result<EvalSummary, Error> {
+    evaluate_run_on(dir, None, opts)
+}
+
+/// Loads the policy of the run in `dir` and evaluates it on the registered env `env`, or on
+/// the run's env when `env` is `None`. Another env must have the run env's observation and
+/// action spaces: a policy trained on the dynamic corridor's training layout tested on the
+/// shuffled one, or one trained from exploring starts (`quad-target-hover-rates-explore`)
+/// tested from the paper's start (`quad-target-hover-rates`).
+pub fn evaluate_run_on(
+    dir: &Path,
+    env: Option<&str>,
+    opts: &EvalOptions,
+) -> Result<EvalSummary, Error> {
     if opts.episodes == 0 {
         return Err(Error::Invalid("--episodes must be at least 1".into()));
     }
-    let spec = RunSpec::read(dir).map_err(|source| Error::Run {
+    let run_err = |source| Error::Run {
         dir: dir.to_path_buf(),
         source,
-    })?;
+    };
+    let spec = RunSpec::read(dir).map_err(run_err)?;
+    let env = match env {
+        None => spec.env.clone(),
+        Some(other) => {
+            let spaces = |name: &str| -> Result<_, BoxError> {
+                let e = make_env(name)?;
+                Ok((e.observation_space().clone(), e.action_space().clone()))
+            };
+            let ours = spaces(&spec.env).map_err(run_err)?;
+            let theirs =
+                spaces(other).map_err(|e| Error::Invalid(format!("--env {other}: {e}")))?;
+            if ours != theirs {
+                return Err(Error::Invalid(format!(
+                    "--env {other}: its spaces (observation {:?}, action {:?}) are not those of \
+                     the run's env {} (observation {:?}, action {:?})",
+                    theirs.0, theirs.1, spec.env, ours.0, ours.1
+                )));
+            }
+            other.to_owned()
+        }
+    };
     let mut policy = Policy::load(dir)?;
-    let episodes = evaluate_policy(&mut policy, &spec.env, opts).map_err(|source| Error::Run {
-        dir: dir.to_path_buf(),
-        source,
-    })?;
+    let episodes = evaluate_policy(&mut policy, &env, opts).map_err(run_err)?;
     Ok(EvalSummary {
-        env: spec.env,
+        env,
         algo: spec.algo,
         seed: opts.seed,
         episodes,

@@ -1,11 +1,12 @@
 //! The `kestrel` command-line tool.
 
+use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
-use kestrel::eval::{EvalOptions, evaluate_run};
+use kestrel::eval::{EvalOptions, evaluate_run_on};
 use kestrel::progress::Progress;
 use kestrel::registry::{describe_space, envs, make_env};
 use kestrel::reproduce::run::{Selection, Workers, run_jobs};
@@ -97,8 +98,8 @@ enum Command {
         /// Episode `k` resets the env with seed `seed + k`.
         #[arg(long, default_value_t = EvalOptions::default().seed)]
         seed: u64,
-        /// Where to write the per-episode CSV (default: RUN_DIR/eval-seed<S>-<K>.csv, or
-        /// eval-seed<S>-<K>-eps<E>.csv with --epsilon).
+        /// Where to write the per-episode CSV (default: RUN_DIR/eval-seed<S>-<K>.csv, with
+        /// -eps<E> before .csv with --epsilon and -on-<ENV> with --env).
         #[arg(long)]
         csv: Option<PathBuf>,
         /// Discrete actions: a uniformly random action with this probability instead of the
@@ -106,6 +107,11 @@ enum Command {
         /// loops.
         #[arg(long, default_value_t = 0.0)]
         epsilon: f64,
+        /// Evaluate on this registered env instead of the run's; it must have the same
+        /// observation and action spaces (for example a policy trained from exploring starts
+        /// flown from the paper's start).
+        #[arg(long)]
+        env: Option<String>,
     },
     /// Reproduce a paper (or `all`): every cell × seed, then the report with the paper's
     /// numbers beside ours.
@@ -321,7 +327,8 @@ fn main() -> ExitCode {
             seed,
             csv,
             epsilon,
-        }) => eval(&run_dir, episodes, seed, epsilon, csv),
+            env,
+        }) => eval(&run_dir, episodes, seed, epsilon, env.as_deref(), csv),
         Some(Command::Reproduce { paper, run }) => reproduce(&paper, &run),
         Some(Command::Report { dirs, out }) => report(&dirs, out),
         Some(Command::Sweep {
@@ -349,14 +356,17 @@ fn main() -> ExitCode {
 type CliResult = Result<(), Box<dyn std::error::Error>>;
 
 fn list() -> CliResult {
+    let all = envs();
+    // The name column fits the longest name.
+    let w = all.iter().map(|e| e.name.len()).max().unwrap_or(0).max(3);
     println!(
-        "{:<26} {:<34} {:<26} description",
+        "{:<w$} {:<34} {:<26} description",
         "env", "observation", "action"
     );
-    for entry in envs() {
+    for entry in all {
         let env = (entry.make)(entry.name)?;
         println!(
-            "{:<26} {:<34} {:<26} {}",
+            "{:<w$} {:<34} {:<26} {}",
             entry.name,
             describe_space(env.observation_space()),
             describe_space(env.action_space()),
@@ -464,6 +474,7 @@ fn eval(
     episodes: usize,
     seed: u64,
     epsilon: f64,
+    env: Option<&str>,
     csv: Option<PathBuf>,
 ) -> CliResult {
     let opts = EvalOptions {
@@ -471,14 +482,17 @@ fn eval(
         seed,
         epsilon,
     };
-    let summary = evaluate_run(dir, &opts)?;
+    let summary = evaluate_run_on(dir, env, &opts)?;
     print!("{}", summary.table());
     let path = csv.unwrap_or_else(|| {
+        let mut name = format!("eval-seed{seed}-{episodes}");
         if epsilon > 0.0 {
-            dir.join(format!("eval-seed{seed}-{episodes}-eps{epsilon}.csv"))
-        } else {
-            dir.join(format!("eval-seed{seed}-{episodes}.csv"))
+            let _ = write!(name, "-eps{epsilon}");
         }
+        if let Some(env) = env {
+            let _ = write!(name, "-on-{env}");
+        }
+        dir.join(name + ".csv")
     });
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)?;

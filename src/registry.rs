@@ -225,6 +225,16 @@ pub fn envs() -> Vec<EnvEntry> {
             make: quad_target,
         },
         EnvEntry {
+            name: "quad-target-hover-rates-explore",
+            description: "quad-target-hover-rates from exploring starts around the climb (ours)",
+            make: quad_target,
+        },
+        EnvEntry {
+            name: "quad-target-hover-rates-explore-linear",
+            description: "quad-target-hover-rates-explore with 0.05 d subtracted from the reward (ours)",
+            make: quad_target,
+        },
+        EnvEntry {
             name: "quad-hover-crazyflie",
             description: "Crazyflie 2.x hover and position task, normalized RPM actions",
             make: |_| Ok(continuous(kestrel_quad::CrazyflieHoverEnv::standard())),

@@ -427,6 +427,55 @@ fn epsilon_eval_is_deterministic_and_checked() {
     assert!(e.contains("discrete"), "{e}");
 }
 
+/// `eval --env` flies a run's policy on another env of the same spaces: a policy trained from
+/// exploring starts, flown from the paper's fixed start, repeats one flight in every episode
+/// (a deterministic policy from one deterministic state), where its own env's starts differ.
+#[test]
+fn eval_on_another_env_of_the_same_spaces() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = train(
+        dir.path(),
+        "explore",
+        "quad-target-hover-rates-explore",
+        "td3",
+        "fast",
+    );
+    let rd = run_dir.to_str().unwrap();
+    let returns = |extra: &[&str], out: &str| -> Vec<String> {
+        let out = dir.path().join(out);
+        let mut args = vec![
+            "eval",
+            rd,
+            "--episodes",
+            "4",
+            "--csv",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        run(&args);
+        text(&out)
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(2).unwrap().to_string())
+            .collect()
+    };
+    let own = returns(&[], "own.csv");
+    let paper = returns(&["--env", "quad-target-hover-rates"], "paper.csv");
+    assert_eq!(paper.len(), 4);
+    assert!(
+        paper.iter().all(|r| *r == paper[0]),
+        "the paper's fixed start gave different flights: {paper:?}"
+    );
+    assert!(
+        own.iter().any(|r| *r != own[0]),
+        "exploring starts gave one flight: {own:?}"
+    );
+    let e = fails(&["eval", rd, "--env", "pendulum"]);
+    assert!(e.contains("spaces") && e.contains("pendulum"), "{e}");
+    let e = fails(&["eval", rd, "--env", "nope"]);
+    assert!(e.contains("nope"), "{e}");
+}
+
 #[test]
 fn unknown_names_list_the_valid_ones() {
     let e = fails(&["reproduce", "nope"]);

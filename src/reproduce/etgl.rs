@@ -10,6 +10,14 @@
 //! greedy success and final distance over `instances` held-out random starts. Its wall time
 //! to 95% success is measured by `examples/hover_in_seconds.rs`, not by the cell.
 //!
+//! Our interfaces to the same task (ours, `-ours`, `-linear`, `-hover`, `-explore` cells): the
+//! paper's learners and hyperparameters with rotor speeds around hover, the body rates
+//! observed, a linear distance term, and exploring starts ([`EXPLORE_ENV`]); `td3-explore`
+//! sets TD3 beside ETGL-DDPG there, the test of the critic's overestimation measured in
+//! `docs/results/etgl.md`. Whatever a cell trains from, it is evaluated from the paper's start
+//! and the held-out starts around it ([`QuadTargetConfig::paper_start`]); for the `-explore`
+//! cells the training success counts episodes from the whole start box.
+//!
 //! ## Metrics
 //!
 //! From the training episodes in each run's `progress.csv` (the paper's learning curves are
@@ -122,6 +130,12 @@ pub const OURS_ENV: &str = "quad-target-hover-rates";
 /// near the target (0.0017 per metre at 0.5 m, see `docs/results/etgl.md`).
 pub const LINEAR_ENV: &str = "quad-target-hover-rates-linear";
 
+/// [`LINEAR_ENV`] trained from exploring starts in a box around the climb
+/// ([`QuadTargetConfig::exploring_starts`]); every evaluation still starts where the paper's
+/// does. On the tuning seed it is the interface on which TD3's critic ranks the positions as
+/// the reward does (`examples/quad_critic_probe.rs`, `docs/results/etgl.md`).
+pub const EXPLORE_ENV: &str = "quad-target-hover-rates-explore-linear";
+
 /// A cell of the paper's learner and hyperparameters on one of our interfaces to the same
 /// task (`env`): the diagnosis of `docs/results/etgl.md` (the paper's rotor-speed range lets
 /// the actor switch the rotors off; eq. 29 shows the body rates only as 10 ms differences).
@@ -129,6 +143,7 @@ fn ours(id: &str, learner: &str, algo: &str, preset: &str, env: &str) -> Cell {
     let what = match env {
         OURS_ENV => "rotors around hover + body rates",
         LINEAR_ENV => "rotors around hover + body rates + linear distance term",
+        EXPLORE_ENV => "rotors around hover + body rates + linear term, exploring starts",
         _ => "rotors around hover",
     };
     let mut c = cell(id, &format!("{learner}, {what} (ours)"), algo, preset);
@@ -177,6 +192,8 @@ pub fn paper() -> Paper {
         ours("etgl-ours", "ETGL-DDPG", "etgl", "default", OURS_ENV),
         ours("ddpg-ours", "DDPG", "ddpg", "etgl-paper", OURS_ENV),
         ours("etgl-linear", "ETGL-DDPG", "etgl", "default", LINEAR_ENV),
+        ours("etgl-explore", "ETGL-DDPG", "etgl", "default", EXPLORE_ENV),
+        ours("td3-explore", "TD3", "td3", "etgl-paper", EXPLORE_ENV),
         ours(
             "etgl-hover",
             "ETGL-DDPG",
@@ -362,6 +379,36 @@ pub fn paper() -> Paper {
             1.138,
             t2w,
             "DDPG, RMSE vs our interface's last 3 s",
+        ),
+        // Trained from exploring starts: their training episodes start anywhere in the box,
+        // so the success beside the paper's is that of the held-out starts near its start.
+        claim(
+            "etgl-explore",
+            "eval_success",
+            0.984,
+            t2,
+            "ETGL-DDPG, success, against exploring starts (held-out starts)",
+        ),
+        claim(
+            "etgl-explore",
+            "rmse_last3s",
+            0.206,
+            t2w,
+            "ETGL-DDPG, RMSE vs exploring starts' last 3 s",
+        ),
+        claim(
+            "td3-explore",
+            "eval_success",
+            0.984,
+            t2,
+            "ETGL-DDPG's success against TD3 from exploring starts (held-out starts)",
+        ),
+        claim(
+            "td3-explore",
+            "rmse_last3s",
+            0.206,
+            t2w,
+            "ETGL-DDPG's RMSE against TD3 from exploring starts, last 3 s",
         ),
         claim(
             "ablation-fixed5",
@@ -683,8 +730,10 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     if !ctx.cell.is_baseline() {
         training_metrics(&eps, &mut ev.metrics);
     }
+    // Every cell is tested from the paper's start, whatever start distribution it trained on.
     let task = QuadTargetConfig::named(&ctx.cell.env)
-        .ok_or_else(|| Error::run(dir, format!("`{}` is no quad-target variant", ctx.cell.env)))?;
+        .ok_or_else(|| Error::run(dir, format!("`{}` is no quad-target variant", ctx.cell.env)))?
+        .paper_start();
     let paper_env = QuadTargetEnv::new(task).map_err(|e| Error::run(dir, e))?;
     let mut noisy = task;
     noisy.start_position_noise = EVAL_POSITION_NOISE;
@@ -809,8 +858,9 @@ mod tests {
             seen += usize::from(c.env != ENV);
         }
         assert_eq!(
-            seen, 4,
-            "the etgl-ours, ddpg-ours, etgl-linear and etgl-hover cells"
+            seen, 6,
+            "the etgl-ours, ddpg-ours, etgl-linear, etgl-explore, td3-explore and etgl-hover \
+             cells"
         );
         assert!(QuadTargetConfig::named("quad-target-nope").is_none());
     }

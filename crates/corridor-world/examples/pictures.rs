@@ -1,5 +1,6 @@
 //! Writes the sample pictures of the crate README: a depth frame and a top-down view with the
-//! scripted gap pilot's trajectory, for `corridor-static` and `channel`.
+//! scripted gap pilot's trajectory, for `corridor-static` and `channel`, and the three stacked
+//! frames of one `corridor-dynamic` observation side by side.
 //!
 //! `cargo run -p kestrel-corridor --example pictures -- docs/img`
 
@@ -9,7 +10,7 @@ use std::path::PathBuf;
 use kestrel_core::Env;
 use kestrel_corridor::scripted::{channel_gap_action, corridor_gap_action};
 use kestrel_corridor::viz::top_down_svg;
-use kestrel_corridor::{Channel, CorridorConfig, CorridorStatic};
+use kestrel_corridor::{Channel, CorridorConfig, CorridorDynamic, CorridorStatic};
 use kestrel_raycast::{Camera, CameraConfig, image};
 use nalgebra::{Point3, UnitQuaternion};
 
@@ -59,6 +60,34 @@ fn main() -> Result<(), Box<dyn Error>> {
         12.0,
     );
     std::fs::write(dir.join("corridor_static_topdown.svg"), svg)?;
+
+    // corridor-dynamic, seed 3: eight forward steps into the corridor, then the observation's
+    // three frames (start, middle and end of the action, left to right) as one 450 x 150 strip,
+    // where the moving obstacles shift between the frames.
+    let mut dynamic = CorridorDynamic::paper();
+    let (mut obs, _) = dynamic.reset(Some(3))?;
+    for _ in 0..8 {
+        let s = dynamic.step(&0)?;
+        let done = s.done();
+        obs = s.obs;
+        if done {
+            break;
+        }
+    }
+    let mut strip = vec![0.0f32; 3 * w * h];
+    for row in 0..h {
+        for k in 0..3 {
+            let src = &obs[k * w * h + row * w..k * w * h + (row + 1) * w];
+            strip[row * 3 * w + k * w..row * 3 * w + (k + 1) * w].copy_from_slice(src);
+        }
+    }
+    image::write_png(
+        std::fs::File::create(dir.join("corridor_dynamic_frames.png"))?,
+        3 * w,
+        h,
+        &strip,
+        1.0,
+    )?;
 
     // channel, seed 1: a 150 x 150 frame from the start looking down the channel (+y), and
     // the attitude pilot's flight.

@@ -11,6 +11,8 @@
 //! | `quad-target-hover` | [`target`] | the same with rotor speeds around hover, `ω_hover·(1 + 0.1·a)` (ours, [`RotorMapping`]) |
 //! | `quad-target-hover-rates` | [`target`] | that, with the body rates in each stacked state (45-D, ours) |
 //! | `quad-target-hover-rates-linear` | [`target`] | that, with `0.05·d` subtracted from the reward (ours) |
+//! | `quad-target-hover-rates-explore` | [`target`] | `quad-target-hover-rates` trained from exploring starts in a box around the climb (ours) |
+//! | `quad-target-hover-rates-explore-linear` | [`target`] | that, with `0.05·d` subtracted from the reward (ours) |
 //! | `quad-hover-crazyflie` | [`hover`] | Crazyflie 2.x hover from random states, normalized RPM actions |
 //!
 //! ```
@@ -143,11 +145,13 @@ pub use params::{Layout, QuadParams, crazyflie2, seed_quadcopter};
 pub use target::{QuadTargetConfig, QuadTargetEnv, RotorMapping, normalize_rotor_speeds};
 
 /// Names of the envs this crate provides (for a CLI registry).
-pub const ENV_NAMES: [&str; 5] = [
+pub const ENV_NAMES: [&str; 7] = [
     "quad-target",
     "quad-target-hover",
     "quad-target-hover-rates",
     "quad-target-hover-rates-linear",
+    "quad-target-hover-rates-explore",
+    "quad-target-hover-rates-explore-linear",
     "quad-hover-crazyflie",
 ];
 

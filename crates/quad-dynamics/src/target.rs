@@ -133,8 +133,10 @@ impl QuadTargetConfig {
 
     /// The registered variants of the task, by env name: `quad-target` (the paper),
     /// `quad-target-hover` ([`QuadTargetConfig::around_hover`]), `quad-target-hover-rates`
-    /// (that, with the body rates observed) and `quad-target-hover-rates-linear` (that, with
-    /// `linear_distance_weight = 0.05`); `None` for any other name.
+    /// (that, with the body rates observed), `quad-target-hover-rates-linear` (that, with
+    /// `linear_distance_weight = 0.05`), `quad-target-hover-rates-explore` (the rates variant
+    /// with [`QuadTargetConfig::exploring_starts`]) and `quad-target-hover-rates-explore-linear`
+    /// (both); `None` for any other name.
     pub fn named(name: &str) -> Option<Self> {
         match name {
             "quad-target" => Some(Self::default()),
@@ -145,8 +147,51 @@ impl QuadTargetConfig {
                 c.linear_distance_weight = 0.05;
                 Some(c)
             }
+            "quad-target-hover-rates-explore" => Some(
+                Self::around_hover()
+                    .with_body_rates(true)
+                    .exploring_starts(),
+            ),
+            "quad-target-hover-rates-explore-linear" => {
+                let mut c = Self::around_hover()
+                    .with_body_rates(true)
+                    .exploring_starts();
+                c.linear_distance_weight = 0.05;
+                Some(c)
+            }
             _ => None,
         }
+    }
+
+    /// The same task trained from exploring starts (ours): each episode starts at rest in the
+    /// box `x, y ∈ [−5.5, 5.5]`, `z ∈ [1, 12]` m, with roll, pitch and yaw within ±10°,
+    /// instead of the paper's fixed (0, 0, 1). The box holds the paper's start, the whole
+    /// climb and the target with 2 m above it, so the critic sees states near the target
+    /// (arriving, overshooting, holding) that a policy started at (0, 0, 1) reaches only after
+    /// it has learned the climb. The reward, target, crash rules and success flag are the
+    /// paper's; evaluate from the paper's start with [`QuadTargetConfig::paper_start`].
+    ///
+    /// ```
+    /// use kestrel_quad::QuadTargetConfig;
+    /// let c = QuadTargetConfig::named("quad-target-hover-rates-explore").unwrap();
+    /// assert_eq!(c.start, [0.0, 0.0, 6.5]);
+    /// assert_eq!(c.paper_start().start, [0.0, 0.0, 1.0]);
+    /// ```
+    pub fn exploring_starts(mut self) -> Self {
+        self.start = [0.0, 0.0, 6.5];
+        self.start_position_noise = 5.5;
+        self.start_attitude_noise = 10f64.to_radians();
+        self
+    }
+
+    /// The same config started as in the paper: at rest at (0, 0, 1), without perturbation
+    /// (undoes [`QuadTargetConfig::exploring_starts`] for an evaluation).
+    pub fn paper_start(mut self) -> Self {
+        let paper = Self::default();
+        self.start = paper.start;
+        self.start_position_noise = paper.start_position_noise;
+        self.start_attitude_noise = paper.start_attitude_noise;
+        self
     }
 
     /// The same config with the body rates observed (see

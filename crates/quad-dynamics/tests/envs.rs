@@ -438,3 +438,63 @@ mod trig {
         assert!(t.iter().all(|v| v.is_finite()));
     }
 }
+
+/// Exploring starts fill the stated box (at rest, within ±10° of level) and reach both the
+/// paper's start and the target's neighbourhood; `paper_start` gives back the fixed start.
+#[test]
+fn exploring_starts_fill_their_box_and_paper_start_undoes_them() {
+    let c = QuadTargetConfig::named("quad-target-hover-rates-explore").unwrap();
+    let mut env = QuadTargetEnv::new(c).unwrap();
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    let (mut near_start, mut near_target) = (0, 0);
+    for seed in 0..2000 {
+        env.reset(Some(seed)).unwrap();
+        let s = env.state();
+        assert_eq!(s.velocity, Vector3::zeros(), "seed {seed}");
+        let (roll, pitch, yaw) = s.attitude.euler_angles();
+        for a in [roll, pitch, yaw] {
+            assert!(a.abs() <= 10f64.to_radians() + 1e-12, "seed {seed}: {a}");
+        }
+        let p = s.position;
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+        near_start += usize::from((p - Vector3::new(0.0, 0.0, 1.0)).norm() < 2.0);
+        near_target += usize::from((p - env.target()).norm() < 2.0);
+    }
+    // The box x, y ∈ [−5.5, 5.5], z ∈ [1, 12]: 2000 uniform draws come within 0.05 m of
+    // every face (a miss has probability (1 − 0.05/11)^2000 ≈ 1e-4 per face).
+    let (box_lo, box_hi) = ([-5.5, -5.5, 1.0], [5.5, 5.5, 12.0]);
+    for k in 0..3 {
+        assert!(
+            lo[k] >= box_lo[k] && lo[k] < box_lo[k] + 0.05,
+            "axis {k}: {lo:?}"
+        );
+        assert!(
+            hi[k] <= box_hi[k] && hi[k] > box_hi[k] - 0.05,
+            "axis {k}: {hi:?}"
+        );
+    }
+    // A 2 m ball is 33.5 m³ of the 1331 m³ box: 2.5%, about 50 of 2000 draws, around the
+    // target; half of it lies inside around the start (z ≥ 1), about 25.
+    assert!(
+        (10..=45).contains(&near_start),
+        "{near_start} near the start"
+    );
+    assert!(
+        (30..=75).contains(&near_target),
+        "{near_target} near the target"
+    );
+
+    let mut paper = QuadTargetEnv::new(c.paper_start()).unwrap();
+    let reference = QuadTargetConfig::named("quad-target-hover-rates").unwrap();
+    let mut fixed = QuadTargetEnv::new(reference).unwrap();
+    for seed in [0, 9, 77] {
+        assert_eq!(
+            paper.reset(Some(seed)).unwrap().0,
+            fixed.reset(Some(seed)).unwrap().0
+        );
+        assert_eq!(paper.state().position, Vector3::new(0.0, 0.0, 1.0));
+    }
+}
