@@ -63,11 +63,16 @@ fn main() -> Result<(), Box<dyn Error>> {
     let mut actor = kestrel_ac::Agent::load(&agent_file)?;
     let ck = Checkpoint::load(&agent_file)?;
     let obs_dim = QuadTargetEnv::new(task)?.observation_space().flat_dim();
-    // DDPG and ETGL-DDPG keep one critic; TD3, SD3 and SAC a pair, of which the smaller
-    // value is the one their targets use.
+    // DDPG and ETGL-DDPG keep one critic (and a second with `clipped_double_q`); TD3, SD3
+    // and SAC a pair, of which the smaller value is the one their targets use.
     let one = Critic::new(obs_dim, 4, &hidden, 0)?;
     let mut critics = vec![one.clone()];
-    if ck.restore_params("train.critic.", &mut critics[0]).is_err() {
+    if ck.restore_params("train.critic.", &mut critics[0]).is_ok() {
+        let mut second = one;
+        if ck.restore_params("train.critic2.", &mut second).is_ok() {
+            critics.push(second);
+        }
+    } else {
         let mut pair = [one.clone(), one];
         ck.restore_params("train.critics.", &mut pair)
             .map_err(|e| format!("the checkpoint holds neither a critic nor a pair: {e}"))?;

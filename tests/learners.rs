@@ -383,6 +383,13 @@ fn etgl_keeps_the_loop_guarantees() {
 }
 
 #[test]
+fn etgl_with_clipped_double_q_keeps_the_loop_guarantees() {
+    let mut c = etgl::EtglConfig::fast();
+    c.ddpg.clipped_double_q = true;
+    ac_suite("etgl-cdq", &small_ac(c), &["ddpg", "off"]);
+}
+
+#[test]
 fn sac_keeps_the_loop_guarantees() {
     ac_suite("sac", &small_ac(sac::SacConfig::fast()), &["off"]);
 }

@@ -13,8 +13,9 @@
 //! Our interfaces to the same task (ours, `-ours`, `-linear`, `-hover`, `-explore` cells): the
 //! paper's learners and hyperparameters with rotor speeds around hover, the body rates
 //! observed, a linear distance term, and exploring starts ([`EXPLORE_ENV`]); `td3-explore`
-//! sets TD3 beside ETGL-DDPG there, the test of the critic's overestimation measured in
-//! `docs/results/etgl.md`. Whatever a cell trains from, it is evaluated from the paper's start
+//! sets TD3 beside ETGL-DDPG there, and `etgl-cdq-explore` ETGL-DDPG with TD3's clipped
+//! double-Q target alone (`ddpg.clipped_double_q`): the tests of the single critic's
+//! overestimation measured in `docs/results/etgl.md`. Whatever a cell trains from, it is evaluated from the paper's start
 //! and the held-out starts around it ([`QuadTargetConfig::paper_start`]); for the `-explore`
 //! cells the training success counts episodes from the whole start box.
 //!
@@ -194,6 +195,20 @@ pub fn paper() -> Paper {
         ours("etgl-linear", "ETGL-DDPG", "etgl", "default", LINEAR_ENV),
         ours("etgl-explore", "ETGL-DDPG", "etgl", "default", EXPLORE_ENV),
         ours("td3-explore", "TD3", "td3", "etgl-paper", EXPLORE_ENV),
+        {
+            // ETGL-DDPG with TD3's clipped double-Q target and nothing else of TD3: the
+            // single critic's overestimation (docs/results/etgl.md) answered in ETGL itself.
+            let mut c = ours(
+                "etgl-cdq-explore",
+                "ETGL-DDPG + clipped double Q",
+                "etgl",
+                "default",
+                EXPLORE_ENV,
+            );
+            c.overrides
+                .insert("ddpg.clipped_double_q".into(), toml::Value::Boolean(true));
+            c
+        },
         ours(
             "etgl-hover",
             "ETGL-DDPG",
@@ -395,6 +410,20 @@ pub fn paper() -> Paper {
             0.206,
             t2w,
             "ETGL-DDPG, RMSE vs exploring starts' last 3 s",
+        ),
+        claim(
+            "etgl-cdq-explore",
+            "eval_success",
+            0.984,
+            t2,
+            "ETGL-DDPG, success, against ETGL + clipped double Q from exploring starts",
+        ),
+        claim(
+            "etgl-cdq-explore",
+            "rmse_last3s",
+            0.206,
+            t2w,
+            "ETGL-DDPG, RMSE vs ETGL + clipped double Q from exploring starts, last 3 s",
         ),
         claim(
             "td3-explore",
@@ -858,8 +887,9 @@ mod tests {
             seen += usize::from(c.env != ENV);
         }
         assert_eq!(
-            seen, 6,
-            "the etgl-ours, ddpg-ours, etgl-linear, etgl-explore, td3-explore and etgl-hover \
+            seen, 7,
+            "the etgl-ours, ddpg-ours, etgl-linear, etgl-explore, etgl-cdq-explore, td3-explore \
+             and etgl-hover \
              cells"
         );
         assert!(QuadTargetConfig::named("quad-target-nope").is_none());

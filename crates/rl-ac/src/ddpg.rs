@@ -9,6 +9,12 @@
 //! - Targets: `θ′ ← τθ + (1 − τ)θ′` for both networks after every step.
 //! - Exploration: `μ(s_t) + N_t`, N an Ornstein-Uhlenbeck process (θ 0.15, σ 0.2).
 //!
+//! - Option (ours, off by default): `clipped_double_q` adds a second critic and takes the
+//!   target through the smaller of the two target critics, `y = r + γ (1 − d) min_i
+//!   Q′_i(s′, μ′(s′))` (TD3's eq. 10, without its target smoothing or delayed actor). It
+//!   answers the single critic's overestimation (docs/results/etgl.md) with nothing else
+//!   of TD3.
+//!
 //! Differences from the paper, on purpose: the action enters the critic at its input
 //! (as in Fujimoto et al.'s "OurDDPG" re-implementation), not at the second hidden layer;
 //! no batch normalization.
@@ -58,6 +64,11 @@ pub struct DdpgConfig {
     /// off the tanh bounds, where its gradient vanishes.
     #[serde(default)]
     pub action_l2: f32,
+    /// Clipped double Q-learning (ours; TD3's eq. 10; paper: false, one critic): a second
+    /// critic, and the target through the smaller of the two target critics. The actor
+    /// follows the first critic.
+    #[serde(default)]
+    pub clipped_double_q: bool,
 }
 
 impl Default for DdpgConfig {
@@ -80,6 +91,7 @@ impl Default for DdpgConfig {
             final_layer_init: Some(3e-3),
             exploration: NoiseConfig::ou(),
             action_l2: 0.0,
+            clipped_double_q: false,
         }
     }
 }
@@ -136,6 +148,13 @@ impl StateValue for Box<dyn ExplorationHook> {
     }
 }
 
+/// The second critic of [`DdpgConfig::clipped_double_q`], its target and its optimizer.
+pub(crate) struct TwinCritic {
+    pub critic: Critic,
+    pub critic_t: Critic,
+    opt: Adam,
+}
+
 /// DDPG's state: actor μ, critic Q, targets, optimizers, noise.
 pub(crate) struct Ddpg {
     pub cfg: DdpgConfig,
@@ -146,6 +165,8 @@ pub(crate) struct Ddpg {
     actor_opt: Adam,
     critic_opt: Adam,
     noise: Noise,
+    /// The second critic, with `clipped_double_q`.
+    pub twin: Option<TwinCritic>,
     /// ETGL's exploration (goal bias, εt-greedy): changes the noisy action in place.
     pub hook: Option<Box<dyn ExplorationHook>>,
     /// ETGL's fixed-n ablation: the critic loss keeps only rows with a full n-step window
@@ -170,6 +191,19 @@ impl Ddpg {
             weight_decay: cfg.critic_weight_decay,
             ..AdamConfig::with_lr(cfg.critic_lr)
         };
+        let twin = if cfg.clipped_double_q {
+            let mut critic = Critic::new(od, ad, &cfg.off.critic_hidden, init.seed("critic2"))?;
+            if let Some(bound) = cfg.final_layer_init {
+                init_last_layer_uniform(&mut critic.net, bound, init.seed("critic2-final"));
+            }
+            Some(TwinCritic {
+                opt: Adam::new(critic_adam, &critic)?,
+                critic_t: critic.clone(),
+                critic,
+            })
+        } else {
+            None
+        };
         Ok(Self {
             actor_opt: Adam::new(AdamConfig::with_lr(cfg.actor_lr), &actor)?,
             critic_opt: Adam::new(critic_adam, &critic)?,
@@ -178,6 +212,7 @@ impl Ddpg {
             actor,
             critic,
             noise: Noise::new(cfg.exploration, ad),
+            twin,
             hook: None,
             fixed_n: None,
             weights: Vec::new(),
@@ -205,33 +240,74 @@ pub fn ddpg_target(
     Ok(r.add(&q.mul(disc)?)?)
 }
 
+/// The clipped double-Q target of [`DdpgConfig::clipped_double_q`]:
+/// `y = r + disc · min(Q′1, Q′2)(s′, μ′(s′))` (TD3's eq. 10, without target smoothing).
+pub fn ddpg_twin_target(
+    actor_t: &mut Sequential,
+    critics_t: [&mut Critic; 2],
+    s2: &Tensor,
+    r: &Tensor,
+    disc: &Tensor,
+) -> Result<Tensor, AcError> {
+    let [c1, c2] = critics_t;
+    let a2 = actor_t.predict(s2)?;
+    let q1 = c1.predict(s2, &a2)?;
+    let q2 = c2.predict(s2, &a2)?;
+    Ok(r.add(&q1.minimum(&q2)?.mul(disc)?)?)
+}
+
 impl Ddpg {
     fn train_step(&mut self, batch: &Batch, step: u64) -> Result<(), AcError> {
         let bt = BatchTensors::from_batch(batch)?;
         let b = bt.s.rows();
 
-        // Critic: minimize MSE(Q(s, a), y).
-        let y = ddpg_target(
-            &mut self.actor_t,
-            &mut self.critic_t,
-            &bt.s2,
-            &bt.r,
-            &bt.disc,
-        )?;
-        check_finite(&y, "DDPG target", step)?;
-        let q = self.critic.forward(&bt.s, &bt.a)?;
-        let (l, kept) = match self.fixed_n {
-            None => (loss::mse(&q, &y)?, b),
-            Some(n) => {
-                let kept = batch.full_window_weights(n, &mut self.weights);
-                (loss::weighted_mse(&q, &y, &self.weights)?, kept)
-            }
+        // Critic(s): minimize MSE(Q(s, a), y).
+        let y = match &mut self.twin {
+            None => ddpg_target(
+                &mut self.actor_t,
+                &mut self.critic_t,
+                &bt.s2,
+                &bt.r,
+                &bt.disc,
+            )?,
+            Some(t) => ddpg_twin_target(
+                &mut self.actor_t,
+                [&mut self.critic_t, &mut t.critic_t],
+                &bt.s2,
+                &bt.r,
+                &bt.disc,
+            )?,
         };
+        check_finite(&y, "DDPG target", step)?;
+        let kept = match self.fixed_n {
+            None => b,
+            Some(n) => batch.full_window_weights(n, &mut self.weights),
+        };
+        let fixed = self.fixed_n.is_some();
+        let weights = &self.weights;
+        let critic_loss = |critic: &mut Critic| -> Result<_, AcError> {
+            let q = critic.forward(&bt.s, &bt.a)?;
+            Ok(if fixed {
+                loss::weighted_mse(&q, &y, weights)?
+            } else {
+                loss::mse(&q, &y)?
+            })
+        };
+        let l = critic_loss(&mut self.critic)?;
         check_value(l.value, "DDPG critic loss", step)?;
         if kept > 0 {
             self.critic.zero_grad();
             self.critic.backward_params(&l.grad)?;
             self.critic_opt.step(&mut self.critic)?;
+        }
+        if let Some(t) = &mut self.twin {
+            let l2 = critic_loss(&mut t.critic)?;
+            check_value(l2.value, "DDPG second critic loss", step)?;
+            if kept > 0 {
+                t.critic.zero_grad();
+                t.critic.backward_params(&l2.grad)?;
+                t.opt.step(&mut t.critic)?;
+            }
         }
 
         // Actor: minimize −mean Q(s, μ(s)) through dQ/da.
@@ -249,6 +325,9 @@ impl Ddpg {
         // Targets.
         soft_update(&mut self.actor_t, &self.actor, self.cfg.tau)?;
         soft_update(&mut self.critic_t, &self.critic, self.cfg.tau)?;
+        if let Some(t) = &mut self.twin {
+            soft_update(&mut t.critic_t, &t.critic, self.cfg.tau)?;
+        }
         Ok(())
     }
 }
@@ -325,6 +404,11 @@ impl Learner for Ddpg {
             Part::Adam("train.critic_opt.".into(), &mut self.critic_opt),
             Part::Value("train.noise", &mut self.noise),
         ];
+        if let Some(t) = &mut self.twin {
+            parts.push(Part::Params("train.critic2.".into(), &mut t.critic));
+            parts.push(Part::Params("train.critic2_t.".into(), &mut t.critic_t));
+            parts.push(Part::Adam("train.critic2_opt.".into(), &mut t.opt));
+        }
         if let Some(hook) = &mut self.hook {
             parts.push(Part::Value("train.exploration", hook));
         }
@@ -344,5 +428,97 @@ impl<E: ContinuousEnv> BuildOffPolicy<E> for DdpgConfig {
 
     fn build(&self, env: &E, seeds: SeedStream) -> Result<ActorCritic<Self>, AcError> {
         ActorCritic::build(self, setup, env, seeds)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kestrel_nn::{Layer, Linear};
+
+    fn linear(w: &[f32], b: &[f32], out: usize, inp: usize) -> Layer {
+        let mut l = Linear::new(inp, out, 0);
+        l.weight.value = Tensor::from_slice(&[out, inp], w).unwrap();
+        l.bias.value = Tensor::from_slice(&[out], b).unwrap();
+        Layer::Linear(l)
+    }
+
+    /// Fixed linear nets: μ′(s) = tanh(0.5 s), Q′1 = s + 2a + 0.1, Q′2 = −s + a + 1. The
+    /// clipped double-Q target takes the smaller of the two at the target action, with no
+    /// smoothing noise: `y = r + disc · min(Q′1, Q′2)(s′, μ′(s′))`, computed by hand.
+    #[test]
+    fn twin_target_takes_the_smaller_target_critic_by_hand() {
+        let mut actor = Sequential::new(vec![linear(&[0.5], &[0.0], 1, 1), Layer::tanh()]);
+        let net = |w: &[f32], b: f32| Sequential::new(vec![linear(w, &[b], 1, 2)]);
+        let mut c1 = Critic::from_net(net(&[1.0, 2.0], 0.1), 1, 1);
+        let mut c2 = Critic::from_net(net(&[-1.0, 1.0], 1.0), 1, 1);
+        let s2 = Tensor::from_slice(&[3, 1], &[1.0, -2.0, 4.0]).unwrap();
+        let r = Tensor::from_slice(&[3, 1], &[0.5, -1.0, 2.0]).unwrap();
+        let disc = Tensor::from_slice(&[3, 1], &[0.99, 0.0, 0.9]).unwrap();
+        let y = ddpg_twin_target(&mut actor, [&mut c1, &mut c2], &s2, &r, &disc).unwrap();
+        // Row 0: a = tanh(0.5) = 0.46212; Q′1 = 2.02423, Q′2 = 0.46212 → 0.5 + 0.99·0.46212.
+        // Row 1: disc 0 → r. Row 2: a = tanh(2) = 0.96403; Q′1 = 6.02806, Q′2 = −2.03597.
+        let want = [
+            0.5 + 0.99 * 0.462_117,
+            -1.0,
+            2.0 + 0.9 * (-4.0 + 0.964_028 + 1.0),
+        ];
+        for (i, w) in want.iter().enumerate() {
+            assert!(
+                (y.data()[i] - w).abs() < 1e-5,
+                "row {i}: {} vs {w}",
+                y.data()[i]
+            );
+        }
+        // The single-critic target through Q′1 alone is larger on rows 0 and 2.
+        let single = ddpg_target(&mut actor, &mut c1, &s2, &r, &disc).unwrap();
+        assert!(single.data()[0] > y.data()[0] + 1.0 && single.data()[2] > y.data()[2] + 5.0);
+    }
+
+    /// The second critic exists only with the option, is initialized apart from the first,
+    /// and a training step moves both.
+    #[test]
+    fn clipped_double_q_adds_a_second_critic_that_trains() {
+        let mut cfg = DdpgConfig::default();
+        cfg.off.actor_hidden = vec![8];
+        cfg.off.critic_hidden = vec![8];
+        let plain = Ddpg::new(&cfg, 3, 1, SeedStream::new(5)).unwrap();
+        assert!(plain.twin.is_none());
+        cfg.clipped_double_q = true;
+        let mut d = Ddpg::new(&cfg, 3, 1, SeedStream::new(5)).unwrap();
+        let obs = Tensor::from_slice(&[1, 3], &[0.1, -0.2, 0.3]).unwrap();
+        let act = Tensor::from_slice(&[1, 1], &[0.4]).unwrap();
+        let q = |c: &mut Critic| c.predict(&obs, &act).unwrap().data()[0];
+        let before = {
+            let t = d.twin.as_mut().unwrap();
+            q(&mut t.critic)
+        };
+        assert_ne!(q(&mut d.critic), before, "the critics share their init");
+        let mut buf = crate::offpolicy::Buffer::new(
+            &crate::offpolicy::ReplaySpec::Uniform,
+            16,
+            3,
+            1,
+            kestrel_replay::NStep::new(1, 0.99).unwrap(),
+        )
+        .unwrap();
+        for i in 0..4 {
+            let x = i as f32 * 0.1;
+            buf.push(&kestrel_replay::Transition {
+                obs: &[x, -x, 0.5],
+                action: &[x],
+                reward: 1.0,
+                next_obs: &[x, x, 0.5],
+                terminated: false,
+                truncated: false,
+            })
+            .unwrap();
+        }
+        let mut batch = Batch::new(4, 3, 1);
+        let mut rng = kestrel_core::seed::rng_from_seed(2);
+        buf.sample_into(&mut batch, &mut rng).unwrap();
+        d.train_step(&batch, 0).unwrap();
+        let t = d.twin.as_mut().unwrap();
+        assert_ne!(q(&mut t.critic), before, "the second critic did not train");
     }
 }

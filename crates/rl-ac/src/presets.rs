@@ -41,6 +41,7 @@ impl DdpgConfig {
             final_layer_init: Some(3e-3),
             exploration: NoiseConfig::Gaussian { sigma: 0.1 },
             action_l2: 0.0,
+            clipped_double_q: false,
         }
     }
 
