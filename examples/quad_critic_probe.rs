@@ -127,5 +127,32 @@ fn main() -> Result<(), Box<dyn Error>> {
         let p = [x, 0.0, 10.0];
         line(p, probe(p)?);
     }
+
+    // One greedy flight from the paper's start: where the actor ends up.
+    let mut env = QuadTargetEnv::new(task)?;
+    let (mut obs, _) = env.reset(Some(0))?;
+    let mut steps = 0usize;
+    let info = loop {
+        let step = env.step(&actor.predict(&obs)?)?;
+        steps += 1;
+        obs = step.obs;
+        if step.terminated || step.truncated {
+            break step.info;
+        }
+    };
+    let get = |k: &str| info.get(k).unwrap_or(f64::NAN);
+    let p = env.state().position;
+    println!(
+        "greedy flight from the paper's start: {steps} steps, ends at ({:.2}, {:.2}, {:.2}), \
+         RMSE {:.3} m over the last {} s and {:.3} m over the episode, success {}, crashed {}",
+        p.x,
+        p.y,
+        p.z,
+        get(kestrel_quad::target::TRACKING_RMSE),
+        task.success_window,
+        get(kestrel_quad::target::EPISODE_RMSE),
+        info.flag(kestrel_core::Info::SUCCESS).unwrap_or(false),
+        info.flag(kestrel_quad::target::CRASHED).unwrap_or(false),
+    );
     Ok(())
 }

@@ -498,3 +498,34 @@ fn exploring_starts_fill_their_box_and_paper_start_undoes_them() {
         assert_eq!(paper.state().position, Vector3::new(0.0, 0.0, 1.0));
     }
 }
+
+/// The `-r10` variant holds each action for 10 physics steps (0.1 s): ten stacked states of
+/// 15 values, 150 agent steps per 15 s episode; one agent step reaches the state (and the
+/// newest stacked observation) of ten agent steps of the same task with `action_repeat = 1`
+/// and the same action.
+#[test]
+fn r10_holds_each_action_for_a_tenth_of_a_second() {
+    let c = QuadTargetConfig::named("quad-target-hover-rates-explore-linear-r10").unwrap();
+    let base = QuadTargetConfig::named("quad-target-hover-rates-explore-linear").unwrap();
+    assert_eq!(c.action_repeat, 10);
+    let mut env = QuadTargetEnv::new(c.paper_start()).unwrap();
+    assert!((env.agent_dt() - 0.1).abs() < 1e-12);
+    assert_eq!(env.max_episode_steps(), 150);
+    assert_eq!(env.observation_space().flat_dim(), 150);
+    let (obs, _) = env.reset(Some(1)).unwrap();
+    assert_eq!(obs.len(), 150);
+    let a = vec![0.5f32, 0.2, 0.5, 0.2];
+    let step = env.step(&a).unwrap();
+    // The 1-repeat version of the base task, stepped 10 times with the same action.
+    let mut one = base.paper_start();
+    one.action_repeat = 1;
+    let mut fine = QuadTargetEnv::new(one).unwrap();
+    fine.reset(Some(1)).unwrap();
+    let mut last = Vec::new();
+    for _ in 0..10 {
+        last = fine.step(&a).unwrap().obs;
+    }
+    assert_eq!(env.state().position, fine.state().position);
+    assert_eq!(&step.obs[135..], &last[..], "the newest stacked state");
+    assert!(env.state().position.z > 1.0, "0.5/0.2 climbs");
+}
