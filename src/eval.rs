@@ -41,6 +41,10 @@ pub struct EvalOptions {
     /// cannot leave is freed by a little noise, a poor Q-function is not. The random draws
     /// come from `seed`, so the evaluation stays deterministic.
     pub epsilon: f64,
+    /// Evaluate the policy the off-policy loop kept at the run's best training evaluation
+    /// (`RUN/best/`, as Stable-Baselines3's `best_model.zip`) instead of the last
+    /// checkpoint's. Chosen on the training evaluations: a selection, not a held-out test.
+    pub best: bool,
 }
 
 impl Default for EvalOptions {
@@ -49,6 +53,7 @@ impl Default for EvalOptions {
             episodes: 100,
             seed: 1_000_000_007,
             epsilon: 0.0,
+            best: false,
         }
     }
 }
@@ -280,7 +285,11 @@ pub fn evaluate_run_on(
             other.to_owned()
         }
     };
-    let mut policy = Policy::load(dir)?;
+    let mut policy = if opts.best {
+        Policy::load_best(dir)?
+    } else {
+        Policy::load(dir)?
+    };
     let episodes = evaluate_policy(&mut policy, &env, opts).map_err(run_err)?;
     Ok(EvalSummary {
         env,

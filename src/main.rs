@@ -99,7 +99,7 @@ enum Command {
         #[arg(long, default_value_t = EvalOptions::default().seed)]
         seed: u64,
         /// Where to write the per-episode CSV (default: RUN_DIR/eval-seed<S>-<K>.csv, with
-        /// -eps<E> before .csv with --epsilon and -on-<ENV> with --env).
+        /// -eps<E> before .csv with --epsilon, -on-<ENV> with --env and -best with --best).
         #[arg(long)]
         csv: Option<PathBuf>,
         /// Discrete actions: a uniformly random action with this probability instead of the
@@ -112,6 +112,10 @@ enum Command {
         /// flown from the paper's start).
         #[arg(long)]
         env: Option<String>,
+        /// Evaluate the policy kept at the run's best training evaluation (RUN_DIR/best/,
+        /// as SB3's best_model.zip; off-policy runs) instead of the last checkpoint's.
+        #[arg(long)]
+        best: bool,
     },
     /// Reproduce a paper (or `all`): every cell × seed, then the report with the paper's
     /// numbers beside ours.
@@ -328,7 +332,16 @@ fn main() -> ExitCode {
             csv,
             epsilon,
             env,
-        }) => eval(&run_dir, episodes, seed, epsilon, env.as_deref(), csv),
+            best,
+        }) => {
+            let opts = EvalOptions {
+                episodes,
+                seed,
+                epsilon,
+                best,
+            };
+            eval(&run_dir, &opts, env.as_deref(), csv)
+        }
         Some(Command::Reproduce { paper, run }) => reproduce(&paper, &run),
         Some(Command::Report { dirs, out }) => report(&dirs, out),
         Some(Command::Sweep {
@@ -471,26 +484,22 @@ fn main_job() -> CliResult {
 
 fn eval(
     dir: &std::path::Path,
-    episodes: usize,
-    seed: u64,
-    epsilon: f64,
+    opts: &EvalOptions,
     env: Option<&str>,
     csv: Option<PathBuf>,
 ) -> CliResult {
-    let opts = EvalOptions {
-        episodes,
-        seed,
-        epsilon,
-    };
-    let summary = evaluate_run_on(dir, env, &opts)?;
+    let summary = evaluate_run_on(dir, env, opts)?;
     print!("{}", summary.table());
     let path = csv.unwrap_or_else(|| {
-        let mut name = format!("eval-seed{seed}-{episodes}");
-        if epsilon > 0.0 {
-            let _ = write!(name, "-eps{epsilon}");
+        let mut name = format!("eval-seed{}-{}", opts.seed, opts.episodes);
+        if opts.epsilon > 0.0 {
+            let _ = write!(name, "-eps{}", opts.epsilon);
         }
         if let Some(env) = env {
             let _ = write!(name, "-on-{env}");
+        }
+        if opts.best {
+            name.push_str("-best");
         }
         dir.join(name + ".csv")
     });

@@ -52,6 +52,17 @@ pub fn checkpoint_file(algo: &str) -> Option<&'static str> {
 impl Policy {
     /// Loads the policy of the run in `dir` from its last checkpoint.
     pub fn load(dir: &Path) -> Result<Self, Error> {
+        Self::load_from(dir, "checkpoint")
+    }
+
+    /// Loads the policy that the off-policy loop kept at the run's best evaluation
+    /// (`RUN/best/`, [`kestrel_core::offpolicy::BEST_DIR`]); an error naming the folder if
+    /// the run has none (a PPO or TRPO run, or one without evaluations).
+    pub fn load_best(dir: &Path) -> Result<Self, Error> {
+        Self::load_from(dir, kestrel_core::offpolicy::BEST_DIR)
+    }
+
+    fn load_from(dir: &Path, folder: &str) -> Result<Self, Error> {
         let spec = RunSpec::read(dir).map_err(|e| Error::run(dir, e))?;
         let file = checkpoint_file(&spec.algo).ok_or_else(|| Error::UnknownName {
             what: "algorithm",
@@ -62,14 +73,17 @@ impl Policy {
                 .collect::<Vec<_>>()
                 .join(", "),
         })?;
-        let p = dir.join("checkpoint").join(file);
+        let p = dir.join(folder).join(file);
         if !p.is_file() {
+            let why = if folder == "checkpoint" {
+                "the run has not written one yet"
+            } else {
+                "the run kept no best policy: only off-policy runs with a run directory and \
+                 evaluations keep one"
+            };
             return Err(Error::run(
                 dir,
-                format!(
-                    "no checkpoint {} (the run has not written one yet)",
-                    p.display()
-                ),
+                format!("no policy {} ({why})", p.display()),
             ));
         }
         Ok(match spec.algo.as_str() {

@@ -326,9 +326,11 @@ fn eval_works_on_a_run_of_every_family_and_is_deterministic() {
     assert!(e.contains("run.toml"), "{e}");
 }
 
-/// A trained discrete corridor cell is also flown ε-greedily (`EPS_TEST`): its `eps_` metrics
-/// are in `metrics.json`, and its flights are rows of `eval-episodes.csv` under their own
-/// layout name, next to the greedy ones.
+/// A trained discrete corridor cell is also flown ε-greedily (`EPS_TEST`) and with the
+/// policy kept at its best training evaluation: the `eps_` and `best_` metrics are in
+/// `metrics.json`, and the flights are rows of `eval-episodes.csv` under their own layout
+/// names, next to the greedy ones. Its only evaluation is at the last step, so the kept
+/// policy is the final one and its flights equal the greedy ones.
 #[test]
 fn corridor_value_cells_get_an_epsilon_test() {
     let dir = tempfile::tempdir().unwrap();
@@ -344,7 +346,7 @@ fn corridor_value_cells_get_an_epsilon_test() {
         "--steps",
         "300",
         "--eval-every",
-        "0",
+        "300",
         "--instances",
         "3",
         "--jobs",
@@ -360,6 +362,11 @@ fn corridor_value_cells_get_an_epsilon_test() {
         "eps_collision",
         "eps_timeout",
         "eps_steps",
+        "best_goal",
+        "best_level_1",
+        "best_collision",
+        "best_timeout",
+        "best_steps",
     ] {
         assert!(
             metrics.contains(&format!("\"{key}\"")),
@@ -373,10 +380,21 @@ fn corridor_value_cells_get_an_epsilon_test() {
             .count()
     };
     assert_eq!(
-        (rows("training"), rows("training-eps0.05")),
-        (3, 3),
+        (
+            rows("training"),
+            rows("training-eps0.05"),
+            rows("training-best")
+        ),
+        (3, 3, 3),
         "{csv}"
     );
+    let flights = |layout: &str| -> Vec<String> {
+        csv.lines()
+            .filter(|l| l.split(',').nth(2) == Some(layout))
+            .map(|l| l.replacen(layout, "", 1))
+            .collect()
+    };
+    assert_eq!(flights("training"), flights("training-best"));
 }
 
 #[test]
@@ -632,4 +650,75 @@ fn itd3_episode_curves_follow_the_training_log() {
     let tail = &progress[progress.len().saturating_sub(50)..];
     let want = tail.iter().sum::<f64>() / tail.len() as f64;
     assert!((last[1] - want).abs() < 1e-9, "{} vs {want}", last[1]);
+}
+
+/// The off-policy loop keeps the best training evaluation's policy in `RUN/best/`:
+/// `best.json` names the step of the highest mean return in `eval.csv` (the first of
+/// equals), and `eval --best` flies that policy, which here differs from the last one.
+#[test]
+fn the_best_evaluation_policy_is_kept_and_evaluated() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_dir = dir.path().join("best-run");
+    let rd = run_dir.to_str().unwrap();
+    run(&[
+        "train",
+        "--env",
+        "cartpole",
+        "--algo",
+        "dqn",
+        "--preset",
+        "cartpole",
+        "--steps",
+        "6000",
+        "--eval-every",
+        "1000",
+        "--eval-episodes",
+        "3",
+        "--run-dir",
+        rd,
+    ]);
+    // eval.csv: step, mean return, ... (header first).
+    let evals: Vec<(u64, f64)> = text(&run_dir.join("eval.csv"))
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().unwrap(), f[1].parse().unwrap())
+        })
+        .collect();
+    assert_eq!(evals.len(), 6);
+    let (mut step, mut top) = (0, f64::NEG_INFINITY);
+    for &(s, r) in &evals {
+        if r > top {
+            (step, top) = (s, r);
+        }
+    }
+    let best: serde_json::Value =
+        serde_json::from_str(&text(&run_dir.join("best").join("best.json"))).unwrap();
+    assert_eq!(best["step"].as_u64().unwrap(), step, "{evals:?}");
+    assert!((best["mean_return"].as_f64().unwrap() - top).abs() < 1e-9);
+    assert_eq!(best["episodes"].as_u64().unwrap(), 3);
+    let csv = |extra: &[&str], out: &str| -> String {
+        let out = dir.path().join(out);
+        let mut args = vec![
+            "eval",
+            rd,
+            "--episodes",
+            "3",
+            "--csv",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        run(&args);
+        text(&out)
+    };
+    let last = csv(&[], "last.csv");
+    let kept = csv(&["--best"], "best.csv");
+    if step != 6000 {
+        assert_ne!(last, kept, "the best policy is the last one");
+    }
+    // A PPO run keeps none, and says so.
+    let ppo = train(dir.path(), "ppo", "cartpole", "ppo", "cartpole");
+    let e = fails(&["eval", ppo.to_str().unwrap(), "--best"]);
+    assert!(e.contains("best"), "{e}");
 }

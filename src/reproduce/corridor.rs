@@ -133,7 +133,7 @@ fn cell(id: &str, label: &str, env: &str, algo: &str) -> Cell {
 
 /// The per-layout metrics of [`layout_metrics`]: key, label, unit, higher is better. The
 /// `shuffled_` ones are the dynamic cells' shuffled test layout.
-const METRICS: [(&str, &str, Unit, bool); 21] = [
+const METRICS: [(&str, &str, Unit, bool); 26] = [
     ("level_1", "level 1", Unit::Percent, true),
     ("level_2", "level 2", Unit::Percent, true),
     ("level_3", "level 3", Unit::Percent, true),
@@ -176,6 +176,38 @@ const METRICS: [(&str, &str, Unit, bool); 21] = [
     ),
     ("eps_timeout", "time limits, ε = 0.05", Unit::Percent, false),
     ("eps_steps", "episode steps, ε = 0.05", Unit::Steps, false),
+    // The greedy test of the policy kept at the best training evaluation (`best_`, see
+    // `best_flights`), on the training layout, for runs that kept one.
+    (
+        "best_goal",
+        "goal, best evaluation's policy",
+        Unit::Percent,
+        true,
+    ),
+    (
+        "best_level_1",
+        "level 1, best evaluation's policy",
+        Unit::Percent,
+        true,
+    ),
+    (
+        "best_collision",
+        "collisions, best evaluation's policy",
+        Unit::Percent,
+        false,
+    ),
+    (
+        "best_timeout",
+        "time limits, best evaluation's policy",
+        Unit::Percent,
+        false,
+    ),
+    (
+        "best_steps",
+        "episode steps, best evaluation's policy",
+        Unit::Steps,
+        false,
+    ),
 ];
 
 /// The probability of a uniformly random action in the second, ε-greedy test of a discrete
@@ -631,10 +663,46 @@ where
 
 /// The `eps_` metrics of an ε-test: goal, level 1, collisions, time limits, steps.
 fn eps_metrics(flights: &[Flight], levels: usize) -> BTreeMap<String, f64> {
-    layout_metrics(flights, levels, "eps_")
+    prefixed_metrics(flights, levels, "eps_")
+}
+
+/// The metrics of `flights` under `prefix` that [`METRICS`] lists (goal, level 1,
+/// collisions, time limits, steps).
+fn prefixed_metrics(flights: &[Flight], levels: usize, prefix: &str) -> BTreeMap<String, f64> {
+    layout_metrics(flights, levels, prefix)
         .into_iter()
         .filter(|(k, _)| METRICS.iter().any(|m| m.0 == k))
         .collect()
+}
+
+/// The greedy test, through the same held-out layouts, of the policy the off-policy loop
+/// kept at the run's best training evaluation (`RUN/best/`, as Stable-Baselines3's
+/// `EvalCallback` keeps `best_model.zip`, the likely protocol of the thesis's test): its
+/// `best_` metrics, and rows under the layout name `training-best`. Nothing for a run
+/// that kept none (runs trained before the loop kept one).
+fn best_metrics<E>(
+    env: &mut E,
+    ctx: &EvalContext<'_>,
+    levels: usize,
+    csv: &mut String,
+) -> Result<BTreeMap<String, f64>, Error>
+where
+    E: Env<Obs = Vec<f32>, Action = usize> + Pictured,
+{
+    if !ctx.dir.join(kestrel_core::offpolicy::BEST_DIR).is_dir() {
+        return Ok(BTreeMap::new());
+    }
+    let mut p = Policy::load_best(ctx.dir)?;
+    let mut no_svg = None;
+    let flights = fly_all(
+        env,
+        ctx,
+        "training-best",
+        &mut |_, o, _| p.discrete(o),
+        csv,
+        &mut no_svg,
+    )?;
+    Ok(prefixed_metrics(&flights, levels, "best_"))
 }
 
 /// The uniformly random discrete action of step `step` of the flight from layout `seed`: a
@@ -734,6 +802,8 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
                         )?;
                         let eps = eps_flights(&mut env, ctx, p, &mut csv)?;
                         ev.metrics.extend(eps_metrics(&eps, levels));
+                        ev.metrics
+                            .extend(best_metrics(&mut env, ctx, levels, &mut csv)?);
                         greedy
                     }
                     (Some(p), _) => {
@@ -818,6 +888,8 @@ fn evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
             if prefix.is_empty() {
                 let eps = eps_flights(&mut env, ctx, p, &mut csv)?;
                 ev.metrics.extend(eps_metrics(&eps, levels));
+                ev.metrics
+                    .extend(best_metrics(&mut env, ctx, levels, &mut csv)?);
             }
         }
         Ok(())

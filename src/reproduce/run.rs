@@ -242,7 +242,7 @@ fn grid_evaluate(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
     let opts = crate::eval::EvalOptions {
         episodes: ctx.instances,
         seed: ctx.seed,
-        epsilon: 0.0,
+        ..crate::eval::EvalOptions::default()
     };
     let episodes =
         crate::eval::evaluate_policy(policy, &ctx.cell.env, &opts).map_err(|source| {

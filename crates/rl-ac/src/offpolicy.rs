@@ -626,6 +626,11 @@ impl<C: Serialize> OffPolicyAlgorithm for ActorCritic<C> {
         self.learner.to_agent(&self.dims.scaler)
     }
 
+    fn save_policy(&self, dir: &std::path::Path) -> Result<bool, AcError> {
+        self.agent().save(dir.join(AGENT_FILE))?;
+        Ok(true)
+    }
+
     fn snapshot(&mut self, ck: &mut RunCheckpoint) -> Result<(), AcError> {
         let mut c = self.agent().to_checkpoint()?;
         save_parts(self.learner.state_parts(), &mut c)?;

@@ -16,6 +16,13 @@
 //!    to the callbacks and to the algorithm's early-stopping rule;
 //! 7. every `checkpoint_every` steps a checkpoint.
 //!
+//! **The best evaluation's policy.** With a run directory, an evaluation whose mean return
+//! is above every earlier one's writes the policy alone to `RUN/best/`
+//! ([`BEST_DIR`], through [`OffPolicyAlgorithm::save_policy`]) and `RUN/best/best.json`
+//! (its step, mean return and success rate), as Stable-Baselines3's `EvalCallback` keeps
+//! `best_model.zip`. The run goes on with its own weights; `kestrel eval --best` tests the
+//! kept ones. Chosen on the training evaluations, it is a selection, not a held-out test.
+//!
 //! Seeds, split from `TrainOptions::seed`: episode `k` of the training env is reset with
 //! `seed("env") + k`, evaluation episode `j` with `seed("eval") + j`. The algorithm draws
 //! its own streams (networks, exploration, replay) from the same [`SeedStream`].
@@ -29,6 +36,7 @@
 //! episode log itself stays in the run directory and is read back from there. A resumed run
 //! equals the uninterrupted one bit for bit.
 
+use std::path::Path;
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
@@ -195,6 +203,13 @@ pub trait OffPolicyAlgorithm {
     }
     /// The current policy.
     fn agent(&self) -> Self::Agent;
+    /// Writes the current policy alone (no buffer, no optimizer state the policy does not
+    /// need) into the directory `dir`, under the file name its loader reads; `Ok(false)` if
+    /// the algorithm cannot, and the loop then keeps no best policy. The loop calls it for
+    /// the best evaluation so far (see the module docs).
+    fn save_policy(&self, _dir: &Path) -> Result<bool, Self::Error> {
+        Ok(false)
+    }
     /// The whole algorithm state (networks, targets, optimizers, buffer, generators,
     /// counters) as named parts.
     fn snapshot(&mut self, ck: &mut RunCheckpoint) -> Result<(), Self::Error>;
@@ -231,6 +246,25 @@ struct LoopState<A: ExactAction> {
     evals: RunLog,
     /// Episodes already written to progress.csv (the log is read back from there).
     episodes_logged: u64,
+}
+
+/// The folder of a run directory that holds the best evaluation's policy (see the module
+/// docs).
+pub const BEST_DIR: &str = "best";
+/// The file in [`BEST_DIR`] that says which evaluation it was.
+pub const BEST_FILE: &str = "best.json";
+
+/// What `RUN/best/best.json` records: the evaluation whose policy `RUN/best/` holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BestEval {
+    /// Training steps at the evaluation.
+    pub step: u64,
+    /// Its mean return.
+    pub mean_return: f64,
+    /// Its success rate, if the env reports success.
+    pub success_rate: Option<f64>,
+    /// Its episodes.
+    pub episodes: usize,
 }
 
 /// A training run of an off-policy algorithm, one env step at a time, with exact
@@ -545,6 +579,7 @@ where
             if let Some(es) = &mut self.early {
                 stop |= es.on_eval(&ev) == Control::Stop;
             }
+            self.keep_if_best(&ev)?;
             self.s.evals.push_eval(&ev);
         }
         if stop {
@@ -561,6 +596,46 @@ where
 
     fn wall(&self) -> f64 {
         self.wall_offset + self.start.elapsed().as_secs_f64()
+    }
+
+    /// With a run directory: if `ev`'s mean return is above every earlier evaluation's,
+    /// writes the policy and `best.json` into `RUN/best/` (policy first, each atomically).
+    fn keep_if_best(&mut self, ev: &EvalRecord) -> Result<(), A::Error> {
+        let Some(root) = self.run.as_ref().map(|r| r.path().to_path_buf()) else {
+            return Ok(());
+        };
+        let best = self
+            .s
+            .evals
+            .evals()
+            .iter()
+            .map(|e| e.mean_return)
+            .fold(f64::NEG_INFINITY, f64::max);
+        // Returns are finite (the loop checks every reward), so `<=` is the negation of `>`.
+        if ev.mean_return <= best {
+            return Ok(());
+        }
+        let dir = root.join(BEST_DIR);
+        std::fs::create_dir_all(&dir).map_err(|source| {
+            TrainError::from(HarnessError::Io {
+                op: "create",
+                path: dir.clone(),
+                source,
+            })
+        })?;
+        if self.algo.save_policy(&dir)? {
+            let record = BestEval {
+                step: ev.step,
+                mean_return: ev.mean_return,
+                success_rate: ev.success_rate,
+                episodes: ev.returns.len(),
+            };
+            let json = serde_json::to_string_pretty(&record)
+                .map_err(|e| TrainError::from(HarnessError::Serialize(e.to_string())))?;
+            crate::harness::atomic_write(&dir.join(BEST_FILE), json.as_bytes())
+                .map_err(TrainError::from)?;
+        }
+        Ok(())
     }
 
     fn evaluate_now(&mut self, step: u64) -> Result<EvalRecord, A::Error> {

@@ -904,6 +904,11 @@ impl OffPolicyAlgorithm for Dqn {
         self.agent.clone()
     }
 
+    fn save_policy(&self, dir: &Path) -> Result<bool, ValueError> {
+        self.agent.save(dir.join(AGENT_FILE))?;
+        Ok(true)
+    }
+
     fn snapshot(&mut self, ck: &mut RunCheckpoint) -> Result<(), ValueError> {
         let mut c = self.agent.to_checkpoint()?;
         c.set_metadata("train.sample_rng", json(&RngState::of(&self.sample_rng))?);
