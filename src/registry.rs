@@ -235,6 +235,11 @@ pub fn envs() -> Vec<EnvEntry> {
             make: quad_target,
         },
         EnvEntry {
+            name: "quad-target-hover-rates-explore-linear-r5",
+            description: "quad-target-hover-rates-explore-linear, each action held 50 ms (ours)",
+            make: quad_target,
+        },
+        EnvEntry {
             name: "quad-target-hover-rates-explore-linear-r10",
             description: "quad-target-hover-rates-explore-linear, each action held 0.1 s (ours)",
             make: quad_target,

@@ -13,7 +13,8 @@
 //! | `quad-target-hover-rates-linear` | [`target`] | that, with `0.05·d` subtracted from the reward (ours) |
 //! | `quad-target-hover-rates-explore` | [`target`] | `quad-target-hover-rates` trained from exploring starts in a box around the climb (ours) |
 //! | `quad-target-hover-rates-explore-linear` | [`target`] | that, with `0.05·d` subtracted from the reward (ours) |
-//! | `quad-target-hover-rates-explore-linear-r10` | [`target`] | that, each action held for 0.1 s (10 physics steps, not 3; ours) |
+//! | `quad-target-hover-rates-explore-linear-r5` | [`target`] | that, each action held for 50 ms (5 physics steps, not 3; ours) |
+//! | `quad-target-hover-rates-explore-linear-r10` | [`target`] | the same, each action held for 0.1 s (10 physics steps; ours) |
 //! | `quad-hover-crazyflie` | [`hover`] | Crazyflie 2.x hover from random states, normalized RPM actions |
 //!
 //! ```
@@ -146,13 +147,14 @@ pub use params::{Layout, QuadParams, crazyflie2, seed_quadcopter};
 pub use target::{QuadTargetConfig, QuadTargetEnv, RotorMapping, normalize_rotor_speeds};
 
 /// Names of the envs this crate provides (for a CLI registry).
-pub const ENV_NAMES: [&str; 8] = [
+pub const ENV_NAMES: [&str; 9] = [
     "quad-target",
     "quad-target-hover",
     "quad-target-hover-rates",
     "quad-target-hover-rates-linear",
     "quad-target-hover-rates-explore",
     "quad-target-hover-rates-explore-linear",
+    "quad-target-hover-rates-explore-linear-r5",
     "quad-target-hover-rates-explore-linear-r10",
     "quad-hover-crazyflie",
 ];

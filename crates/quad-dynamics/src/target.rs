@@ -136,9 +136,9 @@ impl QuadTargetConfig {
     /// (that, with the body rates observed), `quad-target-hover-rates-linear` (that, with
     /// `linear_distance_weight = 0.05`), `quad-target-hover-rates-explore` (the rates variant
     /// with [`QuadTargetConfig::exploring_starts`]), `quad-target-hover-rates-explore-linear`
-    /// (both) and `quad-target-hover-rates-explore-linear-r10` (that, with each action held
-    /// for 10 physics steps, 0.1 s, instead of 3: ten stacked states, 150 values); `None` for
-    /// any other name.
+    /// (both), and `quad-target-hover-rates-explore-linear-r5` and `-r10` (that, with each
+    /// action held for 5 or 10 physics steps, 50 or 100 ms, instead of 3: as many stacked
+    /// states of 15 values); `None` for any other name.
     pub fn named(name: &str) -> Option<Self> {
         match name {
             "quad-target" => Some(Self::default()),
@@ -159,6 +159,11 @@ impl QuadTargetConfig {
                     .with_body_rates(true)
                     .exploring_starts();
                 c.linear_distance_weight = 0.05;
+                Some(c)
+            }
+            "quad-target-hover-rates-explore-linear-r5" => {
+                let mut c = Self::named("quad-target-hover-rates-explore-linear")?;
+                c.action_repeat = 5;
                 Some(c)
             }
             "quad-target-hover-rates-explore-linear-r10" => {
