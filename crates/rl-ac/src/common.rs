@@ -557,6 +557,16 @@ pub(crate) fn check_tau(tau: f32) -> Result<(), AcError> {
     Ok(config::unit_open("tau", tau)?)
 }
 
+/// A linear layer with the given weights (`out × inp`, row-major) and biases, for tests
+/// whose targets are computed by hand.
+#[cfg(test)]
+pub(crate) fn fixed_linear(w: &[f32], b: &[f32], out: usize, inp: usize) -> Layer {
+    let mut l = kestrel_nn::Linear::new(inp, out, 0);
+    l.weight.value = Tensor::from_slice(&[out, inp], w).unwrap();
+    l.bias.value = Tensor::from_slice(&[out], b).unwrap();
+    Layer::Linear(l)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

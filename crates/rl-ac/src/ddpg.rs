@@ -434,14 +434,9 @@ impl<E: ContinuousEnv> BuildOffPolicy<E> for DdpgConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use kestrel_nn::{Layer, Linear};
+    use kestrel_nn::Layer;
 
-    fn linear(w: &[f32], b: &[f32], out: usize, inp: usize) -> Layer {
-        let mut l = Linear::new(inp, out, 0);
-        l.weight.value = Tensor::from_slice(&[out, inp], w).unwrap();
-        l.bias.value = Tensor::from_slice(&[out], b).unwrap();
-        Layer::Linear(l)
-    }
+    use crate::common::fixed_linear as linear;
 
     /// Fixed linear nets: μ′(s) = tanh(0.5 s), Q′1 = s + 2a + 0.1, Q′2 = −s + a + 1. The
     /// clipped double-Q target takes the smaller of the two at the target action, with no

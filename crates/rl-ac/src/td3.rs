@@ -343,14 +343,9 @@ impl Td3Config {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use kestrel_nn::{Layer, Linear};
+    use kestrel_nn::Layer;
 
-    fn linear(w: &[f32], b: &[f32], out: usize, inp: usize) -> Layer {
-        let mut l = Linear::new(inp, out, 0);
-        l.weight.value = Tensor::from_slice(&[out, inp], w).unwrap();
-        l.bias.value = Tensor::from_slice(&[out], b).unwrap();
-        Layer::Linear(l)
-    }
+    use crate::common::fixed_linear as linear;
 
     /// Tiny fixed nets: actor μ′(s) = tanh(0.5 s), critics Q′1 = s + 2a + 0.1,
     /// Q′2 = −s + a + 1 (obs 1, act 1; linear, so the target is hand-computable).
