@@ -182,20 +182,24 @@ impl Ddpg {
         cfg.validate()?;
         let init = seeds.child("init");
         let mut actor = actor_mlp(od, ad, &cfg.off.actor_hidden, init.seed("actor"))?;
-        let mut critic = Critic::new(od, ad, &cfg.off.critic_hidden, init.seed("critic"))?;
         if let Some(bound) = cfg.final_layer_init {
             init_last_layer_uniform(&mut actor, bound, init.seed("actor-final"));
-            init_last_layer_uniform(&mut critic.net, bound, init.seed("critic-final"));
         }
+        // A critic drawn from the streams `name` and `name-final`.
+        let new_critic = |name: &str| -> Result<Critic, AcError> {
+            let mut c = Critic::new(od, ad, &cfg.off.critic_hidden, init.seed(name))?;
+            if let Some(bound) = cfg.final_layer_init {
+                init_last_layer_uniform(&mut c.net, bound, init.seed(&format!("{name}-final")));
+            }
+            Ok(c)
+        };
+        let critic = new_critic("critic")?;
         let critic_adam = AdamConfig {
             weight_decay: cfg.critic_weight_decay,
             ..AdamConfig::with_lr(cfg.critic_lr)
         };
         let twin = if cfg.clipped_double_q {
-            let mut critic = Critic::new(od, ad, &cfg.off.critic_hidden, init.seed("critic2"))?;
-            if let Some(bound) = cfg.final_layer_init {
-                init_last_layer_uniform(&mut critic.net, bound, init.seed("critic2-final"));
-            }
+            let critic = new_critic("critic2")?;
             Some(TwinCritic {
                 opt: Adam::new(critic_adam, &critic)?,
                 critic_t: critic.clone(),

@@ -604,15 +604,13 @@ where
         let Some(root) = self.run.as_ref().map(|r| r.path().to_path_buf()) else {
             return Ok(());
         };
-        let best = self
+        // Returns are finite (the loop checks every reward), so `<=` is the negation of `>`.
+        if self
             .s
             .evals
-            .evals()
-            .iter()
-            .map(|e| e.mean_return)
-            .fold(f64::NEG_INFINITY, f64::max);
-        // Returns are finite (the loop checks every reward), so `<=` is the negation of `>`.
-        if ev.mean_return <= best {
+            .best_eval_return()
+            .is_some_and(|best| ev.mean_return <= best)
+        {
             return Ok(());
         }
         let dir = root.join(BEST_DIR);

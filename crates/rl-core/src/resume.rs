@@ -449,6 +449,14 @@ impl RunLog {
             .collect()
     }
 
+    /// The best mean return of the evaluations so far, if any.
+    pub fn best_eval_return(&self) -> Option<f64> {
+        self.evals
+            .iter()
+            .map(|e| f64::from_bits(e.mean))
+            .reduce(f64::max)
+    }
+
     /// Number of evaluations.
     pub fn eval_count(&self) -> usize {
         self.evals.len()
@@ -649,5 +657,22 @@ mod tests {
         assert!(e.std_return.is_nan());
         assert_eq!(back.episodes()[0].ret.to_bits(), (-1e-300f64).to_bits());
         assert_eq!((back.eval_count(), back.episode_count()), (1, 1));
+    }
+
+    #[test]
+    fn best_eval_return_is_the_largest_mean() {
+        let mut log = RunLog::new();
+        assert_eq!(log.best_eval_return(), None);
+        for (step, mean) in [(1, -3.0), (2, 7.5), (3, 2.0)] {
+            log.push_eval(&EvalRecord {
+                step,
+                mean_return: mean,
+                std_return: 0.0,
+                mean_length: 1.0,
+                success_rate: None,
+                returns: vec![mean],
+            });
+        }
+        assert_eq!(log.best_eval_return(), Some(7.5));
     }
 }
