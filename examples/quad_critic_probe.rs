@@ -37,11 +37,9 @@ fn main() -> Result<(), Box<dyn Error>> {
             .nth(1)
             .ok_or("usage: quad_critic_probe RUN_DIR")?,
     );
-    let run: toml::Value = toml::from_str(&std::fs::read_to_string(dir.join("run.toml"))?)?;
-    let env_name = find(&run, "env")
-        .and_then(toml::Value::as_str)
-        .ok_or("run.toml names no env")?
-        .to_owned();
+    let env_name = kestrel::train::RunSpec::read(&dir)
+        .map_err(|e| e.to_string())?
+        .env;
     let config: toml::Value = toml::from_str(&std::fs::read_to_string(dir.join("config.toml"))?)?;
     let hidden: Vec<usize> = find(&config, "critic_hidden")
         .and_then(toml::Value::as_array)
