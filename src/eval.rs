@@ -43,7 +43,8 @@ pub struct EvalOptions {
     pub epsilon: f64,
     /// Evaluate the policy the off-policy loop kept at the run's best training evaluation
     /// (`RUN/best/`, as Stable-Baselines3's `best_model.zip`) instead of the last
-    /// checkpoint's. Chosen on the training evaluations: a selection, not a held-out test.
+    /// checkpoint's. It was chosen on the training evaluations' episodes: evaluate it on
+    /// other seeds.
     pub best: bool,
 }
 

@@ -177,7 +177,7 @@ const METRICS: [(&str, &str, Unit, bool); 26] = [
     ("eps_timeout", "time limits, ε = 0.05", Unit::Percent, false),
     ("eps_steps", "episode steps, ε = 0.05", Unit::Steps, false),
     // The greedy test of the policy kept at the best training evaluation (`best_`, see
-    // `best_flights`), on the training layout, for runs that kept one.
+    // `best_metrics`), on the training layout, for runs that kept one.
     (
         "best_goal",
         "goal, best evaluation's policy",

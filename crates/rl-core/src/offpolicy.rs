@@ -21,7 +21,7 @@
 //! ([`BEST_DIR`], through [`OffPolicyAlgorithm::save_policy`]) and `RUN/best/best.json`
 //! (its step, mean return and success rate), as Stable-Baselines3's `EvalCallback` keeps
 //! `best_model.zip`. The run goes on with its own weights; `kestrel eval --best` tests the
-//! kept ones. Chosen on the training evaluations, it is a selection, not a held-out test.
+//! kept ones. It is chosen on the evaluations' own episodes; test it on other seeds.
 //!
 //! Seeds, split from `TrainOptions::seed`: episode `k` of the training env is reset with
 //! `seed("env") + k`, evaluation episode `j` with `seed("eval") + j`. The algorithm draws
