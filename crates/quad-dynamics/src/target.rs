@@ -149,17 +149,11 @@ impl QuadTargetConfig {
                 c.linear_distance_weight = 0.05;
                 Some(c)
             }
-            "quad-target-hover-rates-explore" => Some(
-                Self::around_hover()
-                    .with_body_rates(true)
-                    .exploring_starts(),
-            ),
+            "quad-target-hover-rates-explore" => {
+                Some(Self::named("quad-target-hover-rates")?.exploring_starts())
+            }
             "quad-target-hover-rates-explore-linear" => {
-                let mut c = Self::around_hover()
-                    .with_body_rates(true)
-                    .exploring_starts();
-                c.linear_distance_weight = 0.05;
-                Some(c)
+                Some(Self::named("quad-target-hover-rates-linear")?.exploring_starts())
             }
             "quad-target-hover-rates-explore-linear-r5" => {
                 let mut c = Self::named("quad-target-hover-rates-explore-linear")?;
