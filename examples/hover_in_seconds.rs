@@ -1,15 +1,18 @@
-//! "Learning to fly in seconds" (issue 17): TD3 with the `hover` preset
-//! (`Td3Config::hover`) learns `quad-hover-crazyflie` from random initial states, timed, in
-//! the spirit of RLtools (Eschmann et al. 2023: a Crazyflie hover policy in 18 s on a laptop
-//! CPU).
+//! "Learning to fly in seconds" (issue 17): TD3 with the `hover-r2` preset
+//! (`Td3Config::hover_r2`) learns `quad-hover-crazyflie-linear-r2` (`HoverConfig::linear_r2`:
+//! the Crazyflie hover task with a linear distance cost, each action held for 20 ms) from
+//! random initial states, timed, in the spirit of RLtools (Eschmann et al. 2023: a Crazyflie
+//! hover policy in 18 s on a laptop CPU).
 //!
 //! `cargo run --release --example hover_in_seconds -- [--seeds N] [--first-seed S]
 //! [--eval-every K] [--eval-episodes E] [--eval-root R] [--max-steps M] [--target P]
-//! [--config FILE.toml] [--out FILE.csv] [--quiet]`
+//! [--config FILE.toml] [--env-config FILE.toml] [--out FILE.csv] [--quiet]`
 //!
 //! For each training seed `S, S+1, ..., S+N-1` (default 5 seeds from 0): train with the
 //! preset (or the whole TD3 config of `--config`, as `kestrel train --print-config` writes
-//! it) and, every `K` env steps (default 5000), evaluate the greedy policy on `E` (default
+//! it), on `HoverConfig::linear_r2` (or, with `--env-config`, the default [`HoverConfig`]
+//! with the fields the file sets: an empty file is plain `quad-hover-crazyflie`), and, every
+//! `K` env steps (default 5000), evaluate the greedy policy on `E` (default
 //! 100) random starts reset with the seeds `R + k`, `k = 0..E` (default `R` = 1_700_017,
 //! held out: no training or tuning run resets with them; training episodes are reset with
 //! seeds hashed from the training seed). Stop at the first evaluation with success ≥ `P`
@@ -33,7 +36,7 @@ use kestrel_ac::Agent;
 use kestrel_ac::td3::Td3Config;
 use kestrel_core::stats::{mean, quantile, stratified_bootstrap_ci};
 use kestrel_core::{Env, TrainOptions};
-use kestrel_quad::CrazyflieHoverEnv;
+use kestrel_quad::{CrazyflieHoverEnv, HoverConfig};
 
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
 
@@ -50,13 +53,14 @@ struct Args {
     max_steps: u64,
     target: f64,
     config: Option<PathBuf>,
+    env_config: Option<PathBuf>,
     out: Option<PathBuf>,
     quiet: bool,
 }
 
 const USAGE: &str = "usage: hover_in_seconds [--seeds N] [--first-seed S] [--eval-every K] \
 [--eval-episodes E] [--eval-root R] [--max-steps M] [--target P] [--config FILE.toml] \
-[--out FILE.csv] [--quiet]";
+[--env-config FILE.toml] [--out FILE.csv] [--quiet]";
 
 fn parse_u64(name: &str, v: &str, min: u64) -> Result<u64, String> {
     let n: u64 = v
@@ -78,6 +82,7 @@ fn parse_args(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
         max_steps: 300_000,
         target: 0.95,
         config: None,
+        env_config: None,
         out: None,
         quiet: false,
     };
@@ -108,6 +113,7 @@ fn parse_args(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
                     .ok_or_else(|| format!("--target needs a number in (0, 1], got `{v}`"))?;
             }
             "--config" => a.config = Some(PathBuf::from(v)),
+            "--env-config" => a.env_config = Some(PathBuf::from(v)),
             "--out" => a.out = Some(PathBuf::from(v)),
             other => return Err(format!("unknown argument `{other}`\n{USAGE}")),
         }
@@ -140,6 +146,9 @@ struct Eval {
     length: f64,
     /// Median distance to the set point at the end of the episodes that did not crash (m).
     final_error: f64,
+    /// Mean offset `p − p*` at the end of the episodes that did not crash (m), per axis: a
+    /// steady bias (for example a hover below the set point) shows here.
+    final_offset: [f64; 3],
 }
 
 /// The greedy policy on the starts reset with `root + k`, `k < episodes`.
@@ -151,6 +160,7 @@ fn evaluate(
 ) -> Result<Eval, BoxError> {
     let (mut ok, mut crashed, mut steps) = (0u64, 0u64, 0u64);
     let mut errors = Vec::new();
+    let mut offset = [0.0; 3];
     for k in 0..episodes {
         let (mut obs, _) = env.reset(Some(root + k))?;
         loop {
@@ -163,6 +173,10 @@ fn evaluate(
                 crashed += u64::from(s.terminated);
                 if !s.terminated {
                     errors.extend(s.info.get(kestrel_quad::target::TRACKING_ERROR));
+                    let e = env.state().position - env.target();
+                    for (o, v) in offset.iter_mut().zip(e.iter()) {
+                        *o += v;
+                    }
                 }
                 break;
             }
@@ -174,6 +188,7 @@ fn evaluate(
         crashed: crashed as f64 / n,
         length: steps as f64 / n,
         final_error: quantile(&errors, 0.5),
+        final_offset: offset.map(|o| o / errors.len().max(1) as f64),
     })
 }
 
@@ -193,7 +208,12 @@ struct SeedRun {
     total_wall: f64,
 }
 
-fn run_seed(cfg: &Td3Config, seed: u64, a: &Args) -> Result<SeedRun, BoxError> {
+fn run_seed(
+    cfg: &Td3Config,
+    env_cfg: &HoverConfig,
+    seed: u64,
+    a: &Args,
+) -> Result<SeedRun, BoxError> {
     let total = Instant::now();
     let opts = TrainOptions {
         total_steps: a.max_steps,
@@ -201,7 +221,7 @@ fn run_seed(cfg: &Td3Config, seed: u64, a: &Args) -> Result<SeedRun, BoxError> {
         eval_every: 0,
         ..TrainOptions::default()
     };
-    let mut eval_env = CrazyflieHoverEnv::standard();
+    let mut eval_env = CrazyflieHoverEnv::new(*env_cfg)?;
     let (mut train_wall, mut train_cpu, mut eval_wall) = (0.0, Some(0.0), 0.0);
     let timed = |wall: &mut f64, cpu: &mut Option<f64>, t0: Instant, c0: Option<f64>| {
         *wall += t0.elapsed().as_secs_f64();
@@ -213,8 +233,8 @@ fn run_seed(cfg: &Td3Config, seed: u64, a: &Args) -> Result<SeedRun, BoxError> {
     let (t0, c0) = (Instant::now(), thread_cpu_seconds());
     let mut t = kestrel_ac::trainer(
         cfg,
-        CrazyflieHoverEnv::standard(),
-        CrazyflieHoverEnv::standard(),
+        CrazyflieHoverEnv::new(*env_cfg)?,
+        CrazyflieHoverEnv::new(*env_cfg)?,
         &opts,
     )?;
     timed(&mut train_wall, &mut train_cpu, t0, c0);
@@ -231,7 +251,7 @@ fn run_seed(cfg: &Td3Config, seed: u64, a: &Args) -> Result<SeedRun, BoxError> {
         evals += 1;
         if !a.quiet {
             println!(
-                "  seed {seed} step {:>7}: success {:5.1}%  crashed {:5.1}%  length {:5.1}  final error {} m  train {train_wall:6.2} s  eval {eval_wall:5.2} s",
+                "  seed {seed} step {:>7}: success {:5.1}%  crashed {:5.1}%  length {:5.1}  final error {} m  offset ({:+.3}, {:+.3}, {:+.3})  train {train_wall:6.2} s  eval {eval_wall:5.2} s",
                 t.steps(),
                 100.0 * e.success,
                 100.0 * e.crashed,
@@ -240,7 +260,10 @@ fn run_seed(cfg: &Td3Config, seed: u64, a: &Args) -> Result<SeedRun, BoxError> {
                     "  n/a".to_string()
                 } else {
                     format!("{:5.3}", e.final_error)
-                }
+                },
+                e.final_offset[0],
+                e.final_offset[1],
+                e.final_offset[2],
             );
         }
         if e.success >= a.target || t.steps() >= a.max_steps {
@@ -305,9 +328,19 @@ fn real_main() -> Result<(), BoxError> {
                 .map_err(|e| format!("read {}: {e}", path.display()))?;
             toml::from_str::<Td3Config>(&text).map_err(|e| format!("{}: {e}", path.display()))?
         }
-        None => Td3Config::hover(),
+        None => Td3Config::hover_r2(),
     };
     cfg.validate()?;
+    let env_cfg = match &a.env_config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| format!("read {}: {e}", path.display()))?;
+            toml::from_str::<HoverConfig>(&text).map_err(|e| format!("{}: {e}", path.display()))?
+        }
+        None => HoverConfig::linear_r2(),
+    };
+    // A bad env config fails here, before any training.
+    CrazyflieHoverEnv::new(env_cfg)?;
     // Fail on a bad --out before training, not after.
     if let Some(dir) = a.out.as_ref().and_then(|p| p.parent())
         && !dir.as_os_str().is_empty()
@@ -315,10 +348,13 @@ fn real_main() -> Result<(), BoxError> {
         std::fs::create_dir_all(dir).map_err(|e| format!("create {}: {e}", dir.display()))?;
     }
     println!(
-        "TD3 `{}` on quad-hover-crazyflie: seeds {}..{}, eval every {} steps on {} starts (reset seeds {}+k), target {:.0}%, budget {} steps",
+        "TD3 `{}` on quad-hover-crazyflie{}: seeds {}..{}, eval every {} steps on {} starts (reset seeds {}+k), target {:.0}%, budget {} steps",
         a.config
             .as_ref()
-            .map_or_else(|| "hover".into(), |p| p.display().to_string()),
+            .map_or_else(|| "hover-r2".into(), |p| p.display().to_string()),
+        a.env_config
+            .as_ref()
+            .map_or_else(|| "-linear-r2".into(), |p| format!(" ({})", p.display())),
         a.first_seed,
         a.first_seed + a.seeds - 1,
         a.eval_every,
@@ -329,7 +365,7 @@ fn real_main() -> Result<(), BoxError> {
     );
     let mut runs = Vec::new();
     for seed in a.first_seed..a.first_seed + a.seeds {
-        runs.push(run_seed(&cfg, seed, &a)?);
+        runs.push(run_seed(&cfg, &env_cfg, seed, &a)?);
     }
     println!(
         "\n| seed | reached | env steps | success | train wall s | train CPU s | eval wall s | total wall s |"

@@ -249,6 +249,16 @@ pub fn envs() -> Vec<EnvEntry> {
             description: "Crazyflie 2.x hover and position task, normalized RPM actions",
             make: |_| Ok(continuous(kestrel_quad::CrazyflieHoverEnv::standard())),
         },
+        EnvEntry {
+            name: "quad-hover-crazyflie-linear-r2",
+            description: "Crazyflie hover, linear distance cost, each action held 20 ms (50 Hz)",
+            make: |_| {
+                Ok(continuous(
+                    kestrel_quad::CrazyflieHoverEnv::new(kestrel_quad::HoverConfig::linear_r2())
+                        .map_err(|e| EnvError::Config(e.to_string()))?,
+                ))
+            },
+        },
     ];
     let corridor: [(&'static str, &'static str, bool); 12] = [
         (

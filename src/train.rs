@@ -49,13 +49,14 @@ const DDPG_PRESETS: Presets<ddpg::DdpgConfig, 6> = [
     ("etgl-paper", ddpg::DdpgConfig::etgl_paper),
     ("tracking-paper", ddpg::DdpgConfig::tracking_paper),
 ];
-const TD3_PRESETS: Presets<td3::Td3Config, 6> = [
+const TD3_PRESETS: Presets<td3::Td3Config, 7> = [
     ("default", td3::Td3Config::default),
     ("itd3-paper", td3::Td3Config::itd3_paper),
     ("channel", td3::Td3Config::channel),
     ("fast", td3::Td3Config::fast),
     ("etgl-paper", td3::Td3Config::etgl_paper),
     ("hover", td3::Td3Config::hover),
+    ("hover-r2", td3::Td3Config::hover_r2),
 ];
 const ITD3_PRESETS: Presets<itd3::Itd3Config, 2> = [
     ("default", itd3::Itd3Config::default),

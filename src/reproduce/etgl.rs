@@ -6,8 +6,9 @@
 //! cascaded PID ([`kestrel_quad::baseline::PidAgent`], which reads the true state) as a
 //! baseline evaluated without training; Table 3's ablation of ETGL-DDPG: fixed n = 5, fixed
 //! n = 3, without the dual buffer, and n = 1; and, for the issue's "learning to fly in
-//! seconds" (after RLtools), `hover`: TD3's `hover` preset (ours) on `quad-hover-crazyflie`,
-//! greedy success and final distance over `instances` held-out random starts. Its wall time
+//! seconds" (after RLtools), `hover`: TD3's `hover-r2` preset (ours) on
+//! `quad-hover-crazyflie-linear-r2` (a linear distance cost, 50 Hz decisions), greedy success
+//! and final distance over `instances` held-out random starts. Its wall time
 //! to 95% success is measured by `examples/hover_in_seconds.rs`, not by the cell.
 //!
 //! Our interfaces to the same task (ours, `-ours`, `-linear`, `-hover`, `-explore` cells): the
@@ -59,7 +60,7 @@ use kestrel_core::Env;
 use kestrel_core::harness::EpisodeRecord;
 use kestrel_quad::baseline::PidAgent;
 use kestrel_quad::target::{CRASHED, EPISODE_RMSE, TRACKING_RMSE};
-use kestrel_quad::{CrazyflieHoverEnv, QuadTargetConfig, QuadTargetEnv};
+use kestrel_quad::{CrazyflieHoverEnv, HoverConfig, QuadTargetConfig, QuadTargetEnv};
 
 use super::episodes::{self, EpisodeCurve, EpisodeQuantity};
 use super::{Budget, Cell, Claim, EvalContext, Evaluation, Metric, Paper, Unit};
@@ -93,8 +94,8 @@ pub const EVAL_ATTITUDE_NOISE: f64 = 10.0 * std::f64::consts::PI / 180.0;
 
 const ENV: &str = "quad-target";
 
-/// The env of the `hover` cell.
-const HOVER_ENV: &str = "quad-hover-crazyflie";
+/// The env of the `hover` cell (`HoverConfig::linear_r2`).
+const HOVER_ENV: &str = "quad-hover-crazyflie-linear-r2";
 
 /// Env steps of the `hover` cell's full run (`examples/hover_in_seconds.rs`' budget).
 pub const HOVER_FULL_STEPS: u64 = 200_000;
@@ -227,13 +228,14 @@ pub fn paper() -> Paper {
         ),
         cell("ablation-n1", "ETGL-DDPG, n = 1", "etgl", "one-step"),
         {
-            // "Learning to fly in seconds" (RLtools): TD3's `hover` preset on the Crazyflie
-            // task; its wall time to 95% is measured by `examples/hover_in_seconds.rs`.
+            // "Learning to fly in seconds" (RLtools): TD3's `hover-r2` preset on the Crazyflie
+            // task with the linear distance cost and 50 Hz decisions; its wall time to 95% is
+            // measured by `examples/hover_in_seconds.rs`.
             let mut c = cell(
                 "hover",
-                "Crazyflie hover, TD3 `hover` (ours)",
+                "Crazyflie hover, TD3 `hover-r2` at 50 Hz (ours)",
                 "td3",
-                "hover",
+                "hover-r2",
             );
             c.env = HOVER_ENV.into();
             c.quick.steps = HOVER_QUICK_STEPS;
@@ -717,7 +719,8 @@ fn evaluate_hover(ctx: &mut EvalContext<'_>) -> Result<Evaluation, Error> {
         .policy
         .as_deref_mut()
         .ok_or_else(|| Error::run(dir, "the hover cell is a trained actor"))?;
-    let mut env = CrazyflieHoverEnv::standard();
+    let mut env =
+        CrazyflieHoverEnv::new(HoverConfig::linear_r2()).map_err(|e| Error::run(dir, e))?;
     let mut csv = String::from("instance,seed,success,final_distance,steps\n");
     let (mut ok, mut dist) = (0usize, Vec::new());
     for k in 0..ctx.instances {

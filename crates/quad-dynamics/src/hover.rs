@@ -6,10 +6,13 @@
 //! - Observation (22): position error `p − p*` (3), rotation matrix `R` row-major (9),
 //!   velocity (3, world), body rates (3), previous action (4).
 //! - Action: four rotor speeds `[-1, 1]^4 → [0, ω_max]` (RPM).
-//! - Reward: `r = 1 − (w_p‖p − p*‖² + w_q(1 − q_w²) + w_v‖v‖² + w_ω‖ω‖² + w_a‖a − a_hover‖²)`;
+//! - Reward: `r = 1 − (w_p‖p − p*‖² + w_q(1 − q_w²) + w_v‖v‖² + w_ω‖ω‖² + w_a‖a − a_hover‖²)
+//!   − w_l‖p − p*‖` (`w_l` = [`HoverConfig::position_linear`], 0 by default);
 //!   termination (position error above 1.5 m, altitude below 0, body z pointing down, or
 //!   body rates above 35 rad/s) gives `crash_reward`.
-//! - Episodes last 5 s (500 steps). At the end, `info` holds [`Info::SUCCESS`] (no
+//! - Episodes last 5 s (500 physics steps). The agent decides every
+//!   [`HoverConfig::action_repeat`] physics steps (default 1: at 100 Hz); the reward is taken
+//!   at the end of each decision. At the end, `info` holds [`Info::SUCCESS`] (no
 //!   termination and `‖p − p*‖ < 0.1` m through the last second) and `tracking_error`.
 
 use kestrel_core::{BoxSpace, Env, EnvError, Info, KRng, Space, Step, seed::rng_from_seed};
@@ -23,13 +26,26 @@ use crate::params::QuadParams;
 use crate::target::{CRASHED, DIVERGED, TRACKING_ERROR, normalize_rotor_speeds, rotor_command};
 
 /// Configuration of `quad-hover-crazyflie` (all values ours).
+///
+/// Every field has a default, so a TOML file needs only the fields it changes:
+///
+/// ```
+/// # use kestrel_quad::hover::HoverConfig;
+/// let c: HoverConfig = toml::from_str("weights = [5.0, 0.5, 0.05, 0.005, 0.05]").unwrap();
+/// assert_eq!(c.weights[0], 5.0);
+/// assert_eq!(c.dt, HoverConfig::default().dt);
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 #[non_exhaustive]
 pub struct HoverConfig {
     /// The drone. Default [`QuadParams::crazyflie2`] with a 0.02 s motor lag.
     pub params: QuadParams,
-    /// Physics and control step (s). Default 0.01.
+    /// Physics step (s). Default 0.01.
     pub dt: f64,
+    /// Physics steps each action is held for (the agent's step is `action_repeat · dt`).
+    /// Default 1. Termination and the success window are checked at every physics step.
+    pub action_repeat: usize,
     /// Episode length (s). Default 5.
     pub episode_seconds: f64,
     /// Hover set point (m). Default (0, 0, 1).
@@ -52,6 +68,14 @@ pub struct HoverConfig {
     pub crash_reward: f64,
     /// Weights `(w_p, w_q, w_v, w_ω, w_a)` of the cost. Default (1, 0.5, 0.05, 0.005, 0.05).
     pub weights: [f64; 5],
+    /// Weight `w_l` of a linear distance cost `w_l‖p − p*‖` (per step and metre). Default 0.
+    ///
+    /// The squared term's pull `2 w_p d` vanishes at the set point: at 0.1 m it is a fifth
+    /// of its pull at 0.5 m, and the cost of hovering 0.1 m off is 0.01 per step. The linear
+    /// term pulls with `w_l` at every distance, so it asks for the precision of the success
+    /// radius without making the reward of far states negative (which would make ending the
+    /// episode early pay).
+    pub position_linear: f64,
     /// Success radius (m). Default 0.1.
     pub success_radius: f64,
     /// Success window at the end of the episode (s). Default 1.
@@ -65,6 +89,7 @@ impl Default for HoverConfig {
         Self {
             params: QuadParams::crazyflie2().with_motor_lag(0.02),
             dt: 0.01,
+            action_repeat: 1,
             episode_seconds: 5.0,
             target: [0.0, 0.0, 1.0],
             init_position: 0.5,
@@ -76,6 +101,7 @@ impl Default for HoverConfig {
             max_body_rate: 35.0,
             crash_reward: -10.0,
             weights: [1.0, 0.5, 0.05, 0.005, 0.05],
+            position_linear: 0.0,
             success_radius: 0.1,
             success_window: 1.0,
             action_policy: CommandPolicy::Reject,
@@ -84,7 +110,31 @@ impl Default for HoverConfig {
 }
 
 impl HoverConfig {
+    /// `quad-hover-crazyflie-linear-r2` (ours): the default task with a linear distance cost
+    /// (`position_linear` = 1 per step and metre) and each action held for 2 physics steps
+    /// (the agent decides at 50 Hz; the physics still steps at 100 Hz).
+    ///
+    /// Chosen on tuning seed 100 (evaluation starts reset from 900 000 + k): with the 100 Hz
+    /// decisions of the default, TD3 flies but its hover point wanders 0.1–0.3 m around the
+    /// set point from one evaluation to the next; at 50 Hz without the linear cost it flies
+    /// without crashing from 35k steps and never comes within the 0.1 m success radius;
+    /// with both it reached 98% success at 70k steps. The success test is the default's.
+    pub fn linear_r2() -> Self {
+        Self {
+            position_linear: 1.0,
+            action_repeat: 2,
+            ..Self::default()
+        }
+    }
+
     fn validate(&self) -> Result<(), QuadError> {
+        if self.action_repeat == 0 || self.action_repeat > 1000 {
+            return Err(QuadError::InvalidParam {
+                name: "action_repeat",
+                value: self.action_repeat as f64,
+                reason: "must be in 1..=1000",
+            });
+        }
         let vals = [
             ("episode_seconds", self.episode_seconds),
             ("init_position", self.init_position),
@@ -96,6 +146,7 @@ impl HoverConfig {
             ("max_body_rate", self.max_body_rate),
             ("success_radius", self.success_radius),
             ("success_window", self.success_window),
+            ("position_linear", self.position_linear),
         ];
         for (name, value) in vals
             .into_iter()
@@ -233,9 +284,10 @@ impl CrazyflieHoverEnv {
         self.target
     }
 
-    /// Agent steps per episode.
+    /// Agent steps per episode (physics steps over [`HoverConfig::action_repeat`], rounded
+    /// up).
     pub fn max_episode_steps(&self) -> usize {
-        self.max_steps
+        self.max_steps.div_ceil(self.config.action_repeat)
     }
 
     /// The normalized action for rotor speeds `omega`.
@@ -321,25 +373,32 @@ impl Env for CrazyflieHoverEnv {
         let cmd = rotor_command(action, &self.config.params, self.config.action_policy)?;
         // A divergence (body rate past the simulator's bound) is a crash: the state stays at
         // its last valid value and the episode ends with the crash reward.
-        let diverged = match self.sim.step(&mut self.state, &cmd) {
-            Ok(()) => false,
-            Err(QuadError::Diverged { .. }) => true,
-            Err(e) => {
-                self.live = false;
-                return Err(e.into());
+        let mut diverged = false;
+        let mut terminated = false;
+        for _ in 0..self.config.action_repeat {
+            match self.sim.step(&mut self.state, &cmd) {
+                Ok(()) => {}
+                Err(QuadError::Diverged { .. }) => diverged = true,
+                Err(e) => {
+                    self.live = false;
+                    return Err(e.into());
+                }
             }
-        };
-        self.steps += 1;
+            self.steps += 1;
+            if (self.state.position - self.target).norm() >= self.config.success_radius {
+                self.last_far = self.steps;
+            }
+            terminated = diverged || self.terminated();
+            if terminated || self.steps >= self.max_steps {
+                break;
+            }
+        }
         let applied = normalize_rotor_speeds(&cmd, &self.config.params);
         self.prev_action = applied;
         let s = &self.state;
         let c = &self.config;
         let e = s.position - self.target;
         let d = e.norm();
-        if d >= c.success_radius {
-            self.last_far = self.steps;
-        }
-        let terminated = diverged || self.terminated();
         let reward = if terminated {
             c.crash_reward
         } else {
@@ -354,6 +413,7 @@ impl Env for CrazyflieHoverEnv {
                 + w[2] * s.velocity.norm_squared()
                 + w[3] * s.body_rates.norm_squared()
                 + w[4] * da)
+                - c.position_linear * d
         };
         let truncated = !terminated && self.steps >= self.max_steps;
         let mut info = Info::new().with(TRACKING_ERROR, d);

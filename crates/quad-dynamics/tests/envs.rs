@@ -387,6 +387,67 @@ fn hover_reward_is_highest_at_the_set_point() {
 }
 
 #[test]
+fn hover_action_repeat_holds_each_action_for_that_many_physics_steps() {
+    // One decision of the repeat-2 env is two physics steps of the repeat-1 env under the
+    // same command: the same state, the same previous action, half the decisions.
+    let mut c = HoverConfig::default();
+    c.action_repeat = 2;
+    let mut held = CrazyflieHoverEnv::new(c).unwrap();
+    let mut fine = CrazyflieHoverEnv::standard();
+    let (o1, _) = held.reset(Some(3)).unwrap();
+    let (o2, _) = fine.reset(Some(3)).unwrap();
+    assert_eq!(o1, o2);
+    assert_eq!(held.max_episode_steps(), 250);
+    assert_eq!(fine.max_episode_steps(), 500);
+    let hover = held.action_for(&[c.params.hover_omega() * 1.01; 4]);
+    let (mut decisions, mut last) = (0, None);
+    loop {
+        let s = held.step(&hover).unwrap();
+        let mut f = fine.step(&hover).unwrap();
+        // A crash on the first physics step ends the held decision there too.
+        if !f.done() {
+            f = fine.step(&hover).unwrap();
+        }
+        decisions += 1;
+        assert_eq!(s.obs, f.obs);
+        assert_eq!(held.state(), fine.state());
+        assert_eq!((s.terminated, s.truncated), (f.terminated, f.truncated));
+        assert_eq!(s.reward, f.reward);
+        if s.done() {
+            last = Some(s);
+            break;
+        }
+    }
+    let last = last.unwrap();
+    assert!(decisions <= 250);
+    assert_eq!(last.info.success(), Some(false));
+    c.action_repeat = 0;
+    assert!(CrazyflieHoverEnv::new(c).is_err());
+}
+
+#[test]
+fn hover_linear_term_subtracts_w_times_the_distance_and_configs_parse_partially() {
+    let c: HoverConfig = toml::from_str("position_linear = 2.0\ninit_yaw = 0.0").unwrap();
+    assert_eq!((c.position_linear, c.init_yaw), (2.0, 0.0));
+    assert_eq!(c.weights, HoverConfig::default().weights);
+    assert!(toml::from_str::<HoverConfig>("position_linar = 2.0").is_err());
+    let mut b = c;
+    b.position_linear = 0.0;
+    let mut base = CrazyflieHoverEnv::new(b).unwrap();
+    let mut lin = CrazyflieHoverEnv::new(c).unwrap();
+    base.reset(Some(9)).unwrap();
+    lin.reset(Some(9)).unwrap();
+    let a = vec![0.1, 0.1, 0.1, 0.1];
+    let (sb, sl) = (base.step(&a).unwrap(), lin.step(&a).unwrap());
+    assert_eq!(base.state(), lin.state());
+    let d = (lin.state().position - lin.target()).norm();
+    assert!((sb.reward - 2.0 * d - sl.reward).abs() < 1e-12);
+    let mut bad = HoverConfig::default();
+    bad.position_linear = -1.0;
+    assert!(CrazyflieHoverEnv::new(bad).is_err());
+}
+
+#[test]
 fn pid_baseline_on_crazyflie_hover() {
     let mut env = CrazyflieHoverEnv::standard();
     let r = evaluate_pid_on_hover(&mut env, 100, 0).unwrap();

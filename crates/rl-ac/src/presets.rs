@@ -162,6 +162,22 @@ impl Td3Config {
             ..Self::default()
         }
     }
+
+    /// [`Td3Config::hover`] with actor lr 3e-4 (ours), for `quad-hover-crazyflie-linear-r2`
+    /// (`kestrel_quad::HoverConfig::linear_r2`: a linear distance cost, and each action held
+    /// for 20 ms).
+    ///
+    /// Chosen on tuning seeds 100 and 101 (evaluation starts reset from 900 000 + k, never
+    /// the held-out starts): on that env, actor lr 3e-4 reached 95% greedy success at 70k
+    /// (seed 100) and 120k (seed 101) env steps; lr 1e-3 (the `hover` preset) at 170k (seed
+    /// 100). At 100 Hz decisions, actor lr 3e-4, 1e-4, batch 128 or a 128-128 critic with the
+    /// linear cost peaked at 41–85% and fell back: the hover point wandered.
+    pub fn hover_r2() -> Self {
+        Self {
+            actor_lr: 3e-4,
+            ..Self::hover()
+        }
+    }
 }
 
 // sd3
