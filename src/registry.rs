@@ -179,11 +179,11 @@ where
     AnyEnv::Discrete(Box::new(env))
 }
 
-/// A `quad-target` variant by name ([`kestrel_quad::QuadTargetConfig::named`]).
+/// A `quad-target` or `quad-hover-crazyflie` variant by name ([`kestrel_quad::make_env`]).
 fn quad_target(name: &str) -> Result<AnyEnv, EnvError> {
     kestrel_quad::make_env(name)
         .map(AnyEnv::Continuous)
-        .ok_or_else(|| EnvError::Config(format!("no quad-target variant {name}")))
+        .ok_or_else(|| EnvError::Config(format!("no quad-target or quad-hover variant {name}")))
 }
 
 /// Every registered env, in display order.
@@ -252,12 +252,7 @@ pub fn envs() -> Vec<EnvEntry> {
         EnvEntry {
             name: "quad-hover-crazyflie-linear-r2",
             description: "Crazyflie hover, linear distance cost, each action held 20 ms (50 Hz)",
-            make: |_| {
-                Ok(continuous(
-                    kestrel_quad::CrazyflieHoverEnv::new(kestrel_quad::HoverConfig::linear_r2())
-                        .map_err(|e| EnvError::Config(e.to_string()))?,
-                ))
-            },
+            make: quad_target,
         },
     ];
     let corridor: [(&'static str, &'static str, bool); 12] = [

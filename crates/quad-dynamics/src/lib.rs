@@ -147,7 +147,7 @@ pub use params::{Layout, QuadParams, crazyflie2, seed_quadcopter};
 pub use target::{QuadTargetConfig, QuadTargetEnv, RotorMapping, normalize_rotor_speeds};
 
 /// Names of the envs this crate provides (for a CLI registry).
-pub const ENV_NAMES: [&str; 9] = [
+pub const ENV_NAMES: [&str; 10] = [
     "quad-target",
     "quad-target-hover",
     "quad-target-hover-rates",
@@ -157,6 +157,7 @@ pub const ENV_NAMES: [&str; 9] = [
     "quad-target-hover-rates-explore-linear-r5",
     "quad-target-hover-rates-explore-linear-r10",
     "quad-hover-crazyflie",
+    "quad-hover-crazyflie-linear-r2",
 ];
 
 /// The env called `name` with its default config, boxed, or `None` for an unknown name.
@@ -171,6 +172,11 @@ pub const ENV_NAMES: [&str; 9] = [
 pub fn make_env(name: &str) -> Option<kestrel_core::DynContinuousEnv> {
     if name == "quad-hover-crazyflie" {
         return Some(Box::new(CrazyflieHoverEnv::standard()));
+    }
+    if name == "quad-hover-crazyflie-linear-r2" {
+        return Some(Box::new(
+            CrazyflieHoverEnv::new(HoverConfig::linear_r2()).expect("the named configs are valid"),
+        ));
     }
     let config = QuadTargetConfig::named(name)?;
     Some(Box::new(

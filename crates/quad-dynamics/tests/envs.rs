@@ -31,7 +31,7 @@ fn every_named_env_builds_and_passes_check_env() {
     for name in kestrel_quad::ENV_NAMES {
         let mut env = kestrel_quad::make_env(name).unwrap_or_else(|| panic!("{name}"));
         check_env(&mut env, 0).unwrap_or_else(|e| panic!("{name}: {e}"));
-        if name != "quad-hover-crazyflie" {
+        if !name.starts_with("quad-hover-crazyflie") {
             assert!(QuadTargetConfig::named(name).is_some(), "{name}");
         }
     }
