@@ -4,7 +4,7 @@
 //! perturbed starts around it.
 //!
 //! `cargo run --release --example quad_target_tune -- [--env NAME] [--preset NAME]
-//! [--linear W] [--repeat R] [--seed S] [--steps N] [--starts K] [--start-root R]`
+//! [--linear W] [--bonus B,S] [--repeat R] [--seed S] [--steps N] [--starts K] [--start-root R]`
 //!
 //! Defaults: `quad-target-hover-rates-explore-linear`, TD3 `hover-r2` (or `hover`,
 //! `etgl-paper`, `default`), the variant's own
@@ -28,6 +28,7 @@ struct Args {
     env: String,
     preset: String,
     linear: Option<f64>,
+    bonus: Option<(f64, f64)>,
     repeat: Option<usize>,
     seed: u64,
     steps: u64,
@@ -40,6 +41,7 @@ fn parse(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
         env: "quad-target-hover-rates-explore-linear".into(),
         preset: "hover-r2".into(),
         linear: None,
+        bonus: None,
         repeat: None,
         seed: 200,
         steps: 150_000,
@@ -60,6 +62,15 @@ fn parse(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
                         .filter(|w: &f64| w.is_finite() && *w >= 0.0)
                         .ok_or_else(|| bad("a number >= 0"))?,
                 );
+            }
+            "--bonus" => {
+                // `B,S`: precision bonus weight and scale (m).
+                let (b, sc) = v.split_once(',').ok_or_else(|| bad("`B,S`"))?;
+                let (b, sc): (f64, f64) = (
+                    b.parse().map_err(|_| bad("`B,S`"))?,
+                    sc.parse().map_err(|_| bad("`B,S`"))?,
+                );
+                a.bonus = Some((b, sc));
             }
             "--repeat" => {
                 a.repeat = Some(
@@ -122,6 +133,10 @@ fn real_main() -> Result<(), BoxError> {
     if let Some(w) = a.linear {
         cfg.linear_distance_weight = w;
     }
+    if let Some((b, sc)) = a.bonus {
+        cfg.precision_bonus = b;
+        cfg.precision_scale = sc;
+    }
     if let Some(r) = a.repeat {
         cfg.action_repeat = r;
     }
@@ -164,9 +179,11 @@ fn real_main() -> Result<(), BoxError> {
         (0..a.starts).map(|k| a.start_root + k),
     )?;
     println!(
-        "{} (linear {}, repeat {}) td3 {} seed {}: {} steps, {} episodes, {wall:.1} s | paper start: success {:.0}%, crashed {:.0}%, RMSE last 3 s {r0:.3} m | {} starts: success {:.0}%, crashed {:.0}%, RMSE {r1:.3} m",
+        "{} (linear {}, bonus {}·exp(−(d/{})²), repeat {}) td3 {} seed {}: {} steps, {} episodes, {wall:.1} s | paper start: success {:.0}%, crashed {:.0}%, RMSE last 3 s {r0:.3} m | {} starts: success {:.0}%, crashed {:.0}%, RMSE {r1:.3} m",
         a.env,
         cfg.linear_distance_weight,
+        cfg.precision_bonus,
+        cfg.precision_scale,
         cfg.action_repeat,
         a.preset,
         a.seed,

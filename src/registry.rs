@@ -245,6 +245,11 @@ pub fn envs() -> Vec<EnvEntry> {
             make: quad_target,
         },
         EnvEntry {
+            name: "quad-target-hover-rates-explore-linear4x-r2",
+            description: "quad-target-hover-rates-explore with 0.2 d subtracted, each action held 20 ms (ours)",
+            make: quad_target,
+        },
+        EnvEntry {
             name: "quad-hover-crazyflie",
             description: "Crazyflie 2.x hover and position task, normalized RPM actions",
             make: |_| Ok(continuous(kestrel_quad::CrazyflieHoverEnv::standard())),

@@ -138,6 +138,11 @@ pub const LINEAR_ENV: &str = "quad-target-hover-rates-linear";
 /// the reward does (`examples/quad_critic_probe.rs`, `docs/results/etgl.md`).
 pub const EXPLORE_ENV: &str = "quad-target-hover-rates-explore-linear";
 
+/// [`EXPLORE_ENV`] with four times the linear weight (0.2 per metre) and each action held for
+/// 2 physics steps (50 Hz decisions): the best of a tuning sweep of the weight and the
+/// decision rate with TD3's small `hover-r2` preset on seed 200 (docs/results/etgl.md).
+pub const PULL_ENV: &str = "quad-target-hover-rates-explore-linear4x-r2";
+
 /// A cell of the paper's learner and hyperparameters on one of our interfaces to the same
 /// task (`env`): the diagnosis of `docs/results/etgl.md` (the paper's rotor-speed range lets
 /// the actor switch the rotors off; eq. 29 shows the body rates only as 10 ms differences).
@@ -146,6 +151,9 @@ fn ours(id: &str, learner: &str, algo: &str, preset: &str, env: &str) -> Cell {
         OURS_ENV => "rotors around hover + body rates",
         LINEAR_ENV => "rotors around hover + body rates + linear distance term",
         EXPLORE_ENV => "rotors around hover + body rates + linear term, exploring starts",
+        PULL_ENV => {
+            "rotors around hover + body rates + 4× linear term, exploring starts, 50 Hz decisions"
+        }
         _ => "rotors around hover",
     };
     let mut c = cell(id, &format!("{learner}, {what} (ours)"), algo, preset);
@@ -196,6 +204,13 @@ pub fn paper() -> Paper {
         ours("etgl-linear", "ETGL-DDPG", "etgl", "default", LINEAR_ENV),
         ours("etgl-explore", "ETGL-DDPG", "etgl", "default", EXPLORE_ENV),
         ours("td3-explore", "TD3", "td3", "etgl-paper", EXPLORE_ENV),
+        ours(
+            "td3-small-r2",
+            "TD3 `hover-r2` (64-64)",
+            "td3",
+            "hover-r2",
+            PULL_ENV,
+        ),
         {
             // ETGL-DDPG with TD3's clipped double-Q target and nothing else of TD3: the
             // single critic's overestimation (docs/results/etgl.md) answered in ETGL itself.
@@ -440,6 +455,20 @@ pub fn paper() -> Paper {
             0.206,
             t2w,
             "ETGL-DDPG's RMSE against TD3 from exploring starts, last 3 s",
+        ),
+        claim(
+            "td3-small-r2",
+            "eval_success",
+            0.984,
+            t2,
+            "ETGL-DDPG's success against small TD3 at 50 Hz with the 4× linear term (held-out starts)",
+        ),
+        claim(
+            "td3-small-r2",
+            "rmse_last3s",
+            0.206,
+            t2w,
+            "ETGL-DDPG's RMSE against small TD3 at 50 Hz with the 4× linear term, last 3 s",
         ),
         claim(
             "ablation-fixed5",
@@ -890,10 +919,9 @@ mod tests {
             seen += usize::from(c.env != ENV);
         }
         assert_eq!(
-            seen, 7,
-            "the etgl-ours, ddpg-ours, etgl-linear, etgl-explore, etgl-cdq-explore, td3-explore \
-             and etgl-hover \
-             cells"
+            seen, 8,
+            "the etgl-ours, ddpg-ours, etgl-linear, etgl-explore, etgl-cdq-explore, td3-explore, \
+             td3-small-r2 and etgl-hover cells"
         );
         assert!(QuadTargetConfig::named("quad-target-nope").is_none());
     }

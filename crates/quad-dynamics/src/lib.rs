@@ -147,7 +147,7 @@ pub use params::{Layout, QuadParams, crazyflie2, seed_quadcopter};
 pub use target::{QuadTargetConfig, QuadTargetEnv, RotorMapping, normalize_rotor_speeds};
 
 /// Names of the envs this crate provides (for a CLI registry).
-pub const ENV_NAMES: [&str; 10] = [
+pub const ENV_NAMES: [&str; 11] = [
     "quad-target",
     "quad-target-hover",
     "quad-target-hover-rates",
@@ -156,6 +156,7 @@ pub const ENV_NAMES: [&str; 10] = [
     "quad-target-hover-rates-explore-linear",
     "quad-target-hover-rates-explore-linear-r5",
     "quad-target-hover-rates-explore-linear-r10",
+    "quad-target-hover-rates-explore-linear4x-r2",
     "quad-hover-crazyflie",
     "quad-hover-crazyflie-linear-r2",
 ];

@@ -76,6 +76,15 @@ pub struct QuadTargetConfig {
     /// first (ours).
     #[serde(default)]
     pub linear_distance_weight: f64,
+    /// Weight `b` of a bounded precision bonus added to the reward, `b·exp(−(d/σ)²)` with
+    /// `σ` = [`QuadTargetConfig::precision_scale`]. Default 0 (paper). Unlike a larger linear
+    /// weight it never makes a far state's reward negative (which makes a crash pay: with
+    /// `w` = 0.4 every tuning run crashed at once), and its slope peaks at `d = σ/√2` (ours).
+    #[serde(default)]
+    pub precision_bonus: f64,
+    /// `σ` of the precision bonus (m). Default 1.
+    #[serde(default = "one")]
+    pub precision_scale: f64,
     /// Weight of `‖(φ, θ, ψ)‖` in the penalty. Default 0.008 (paper).
     pub angle_weight: f64,
     /// Success radius (m). Default 0.5 (ours; the paper does not define success).
@@ -110,6 +119,8 @@ impl Default for QuadTargetConfig {
             crash_reward: -100.0,
             distance_weight: 0.004,
             linear_distance_weight: 0.0,
+            precision_bonus: 0.0,
+            precision_scale: 1.0,
             angle_weight: 0.008,
             success_radius: 0.5,
             success_window: 3.0,
@@ -138,7 +149,9 @@ impl QuadTargetConfig {
     /// with [`QuadTargetConfig::exploring_starts`]), `quad-target-hover-rates-explore-linear`
     /// (both), and `quad-target-hover-rates-explore-linear-r5` and `-r10` (that, with each
     /// action held for 5 or 10 physics steps, 50 or 100 ms, instead of 3: as many stacked
-    /// states of 15 values); `None` for any other name.
+    /// states of 15 values), and `quad-target-hover-rates-explore-linear4x-r2` (four times the
+    /// linear weight, 0.2, and each action held for 2 physics steps: 50 Hz decisions; the
+    /// best of a tuning sweep on seed 200, docs/results/etgl.md); `None` for any other name.
     pub fn named(name: &str) -> Option<Self> {
         match name {
             "quad-target" => Some(Self::default()),
@@ -163,6 +176,12 @@ impl QuadTargetConfig {
             "quad-target-hover-rates-explore-linear-r10" => {
                 let mut c = Self::named("quad-target-hover-rates-explore-linear")?;
                 c.action_repeat = 10;
+                Some(c)
+            }
+            "quad-target-hover-rates-explore-linear4x-r2" => {
+                let mut c = Self::named("quad-target-hover-rates-explore-linear")?;
+                c.linear_distance_weight = 0.2;
+                c.action_repeat = 2;
                 Some(c)
             }
             _ => None,
@@ -219,9 +238,20 @@ impl QuadTargetConfig {
     }
 }
 
+fn one() -> f64 {
+    1.0
+}
+
 impl QuadTargetConfig {
     fn validate(&self) -> Result<(), QuadError> {
         self.rotor_mapping.validate()?;
+        if !(self.precision_scale.is_finite() && self.precision_scale > 0.0) {
+            return Err(QuadError::InvalidParam {
+                name: "precision_scale",
+                value: self.precision_scale,
+                reason: "must be finite and > 0",
+            });
+        }
         let finite_non_negative = [
             ("episode_seconds", self.episode_seconds),
             ("start_position_noise", self.start_position_noise),
@@ -229,6 +259,7 @@ impl QuadTargetConfig {
             ("crash_tilt", self.crash_tilt),
             ("distance_weight", self.distance_weight),
             ("linear_distance_weight", self.linear_distance_weight),
+            ("precision_bonus", self.precision_bonus),
             ("angle_weight", self.angle_weight),
             ("success_radius", self.success_radius),
             ("success_window", self.success_window),
@@ -728,6 +759,7 @@ impl Env for QuadTargetEnv {
             let a = (phi * phi + theta * theta + psi * psi).sqrt();
             (1.0 - (c.distance_weight * d * d + c.angle_weight * a)).tanh()
                 - c.linear_distance_weight * d
+                + c.precision_bonus * (-(d / c.precision_scale).powi(2)).exp()
         };
         let truncated = !crashed && self.agent_steps >= self.max_agent_steps;
         let mut info = Info::new().with(TRACKING_ERROR, d);

@@ -125,6 +125,36 @@ fn the_linear_distance_term_subtracts_w_times_the_distance() {
 }
 
 #[test]
+fn the_precision_bonus_adds_b_exp_of_minus_d_over_sigma_squared() {
+    let mut paper = QuadTargetEnv::new(QuadTargetConfig::around_hover()).unwrap();
+    let mut c = QuadTargetConfig::around_hover();
+    (c.precision_bonus, c.precision_scale) = (0.7, 2.0);
+    let mut bonus = QuadTargetEnv::new(c).unwrap();
+    paper.reset(Some(2)).unwrap();
+    bonus.reset(Some(2)).unwrap();
+    for _ in 0..40 {
+        let a = vec![0.6, 0.6, 0.6, 0.6];
+        let (p, b) = (paper.step(&a).unwrap(), bonus.step(&a).unwrap());
+        let d = p.info.get(TRACKING_ERROR).unwrap();
+        let want = 0.7 * (-(d / 2.0) * (d / 2.0)).exp();
+        assert!((b.reward - p.reward - want).abs() < 1e-12);
+        assert_eq!(p.obs, b.obs);
+    }
+    // Older configs without the fields read as the paper's (no bonus, σ = 1).
+    let mut old = toml::Value::try_from(QuadTargetConfig::default()).unwrap();
+    let t = old.as_table_mut().unwrap();
+    t.remove("precision_bonus");
+    t.remove("precision_scale");
+    let back: QuadTargetConfig = old.try_into().unwrap();
+    assert_eq!(back, QuadTargetConfig::default());
+    c.precision_scale = 0.0;
+    assert!(QuadTargetEnv::new(c).is_err());
+    c.precision_scale = 1.0;
+    c.precision_bonus = f64::NAN;
+    assert!(QuadTargetEnv::new(c).is_err());
+}
+
+#[test]
 fn around_hover_authority_is_validated() {
     for bad in [0.0, -0.1, 1.5, f64::NAN] {
         let c = QuadTargetConfig::default()
