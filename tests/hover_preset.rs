@@ -17,12 +17,12 @@ fn hover_presets_are_registered_valid_and_printed_as_is() {
             Td3Config::hover_r2(),
         ),
     ] {
-        printed_as_is(name, env, preset);
+        printed_as_is(name, env, &preset);
     }
     assert_eq!(Td3Config::hover_r2().actor_lr, 3e-4);
 }
 
-fn printed_as_is(name: &str, env: &str, preset: Td3Config) {
+fn printed_as_is(name: &str, env: &str, preset: &Td3Config) {
     assert!(preset_names("td3").contains(&name));
     preset.validate().unwrap();
     assert_eq!(preset.off.actor_hidden, [64, 64]);
@@ -38,5 +38,5 @@ fn printed_as_is(name: &str, env: &str, preset: Td3Config) {
         panic!("--print-config trained")
     };
     let printed: Td3Config = toml::from_str(&text).unwrap();
-    assert_eq!(printed, preset);
+    assert_eq!(&printed, preset);
 }

@@ -430,8 +430,8 @@ fn hover_action_repeat_holds_each_action_for_that_many_physics_steps() {
     assert_eq!(held.max_episode_steps(), 250);
     assert_eq!(fine.max_episode_steps(), 500);
     let hover = held.action_for(&[c.params.hover_omega() * 1.01; 4]);
-    let (mut decisions, mut last) = (0, None);
-    loop {
+    let mut decisions = 0;
+    let last = loop {
         let s = held.step(&hover).unwrap();
         let mut f = fine.step(&hover).unwrap();
         // A crash on the first physics step ends the held decision there too.
@@ -444,11 +444,9 @@ fn hover_action_repeat_holds_each_action_for_that_many_physics_steps() {
         assert_eq!((s.terminated, s.truncated), (f.terminated, f.truncated));
         assert_eq!(s.reward, f.reward);
         if s.done() {
-            last = Some(s);
-            break;
+            break s;
         }
-    }
-    let last = last.unwrap();
+    };
     assert!(decisions <= 250);
     assert_eq!(last.info.success(), Some(false));
     c.action_repeat = 0;
