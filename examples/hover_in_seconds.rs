@@ -313,6 +313,18 @@ fn fmt_cpu(c: Option<f64>) -> String {
     c.map_or_else(|| "n/a".into(), |c| format!("{c:.2}"))
 }
 
+/// The config in the TOML file at `path`, if one is given.
+fn read_toml<T: serde::de::DeserializeOwned>(
+    path: Option<&std::path::Path>,
+) -> Result<Option<T>, BoxError> {
+    let Some(path) = path else { return Ok(None) };
+    let text =
+        std::fs::read_to_string(path).map_err(|e| format!("read {}: {e}", path.display()))?;
+    Ok(Some(
+        toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?,
+    ))
+}
+
 fn main() {
     if let Err(e) = real_main() {
         eprintln!("hover_in_seconds: {e}");
@@ -322,23 +334,9 @@ fn main() {
 
 fn real_main() -> Result<(), BoxError> {
     let a = parse_args(std::env::args().skip(1))?;
-    let cfg = match &a.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| format!("read {}: {e}", path.display()))?;
-            toml::from_str::<Td3Config>(&text).map_err(|e| format!("{}: {e}", path.display()))?
-        }
-        None => Td3Config::hover_r2(),
-    };
+    let cfg = read_toml(a.config.as_deref())?.unwrap_or_else(Td3Config::hover_r2);
     cfg.validate()?;
-    let env_cfg = match &a.env_config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| format!("read {}: {e}", path.display()))?;
-            toml::from_str::<HoverConfig>(&text).map_err(|e| format!("{}: {e}", path.display()))?
-        }
-        None => HoverConfig::linear_r2(),
-    };
+    let env_cfg = read_toml(a.env_config.as_deref())?.unwrap_or_else(HoverConfig::linear_r2);
     // A bad env config fails here, before any training.
     CrazyflieHoverEnv::new(env_cfg)?;
     // Fail on a bad --out before training, not after.
