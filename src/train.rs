@@ -625,6 +625,11 @@ mod tests {
         assert_eq!(auto_preset("td3", "pendulum"), "fast");
         assert_eq!(auto_preset("dqn", "di-s2"), "kinodynamic-small");
         assert_eq!(auto_preset("itd3", "channel"), "channel");
+        assert_eq!(auto_preset("td3", "quad-hover-crazyflie"), "hover");
+        assert_eq!(
+            auto_preset("td3", "quad-hover-crazyflie-linear-r2"),
+            "hover-r2"
+        );
     }
 
     #[test]

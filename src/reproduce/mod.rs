@@ -393,6 +393,9 @@ const TUNED: &[(&str, &str, &str)] = &[
     ("mountain-car-continuous", "etgl", "fast"),
     ("mountain-car-continuous", "sac", "fast"),
     ("tracking", "ddqn", "tracking"),
+    // §2's `hover` cell trains `hover-r2` on quad-hover-crazyflie-linear-r2; the plain task
+    // keeps the preset tuned for it.
+    ("quad-hover-crazyflie", "td3", "hover"),
     // §3's cells name corridor-static (DQN, DDQN), corridor-static-continuous (PPO, TRPO)
     // and corridor-dynamic (DQN, DDQN); the rest, and the reduced envs of `--quick`, here.
     ("corridor-static", "ppo", "corridor"),
