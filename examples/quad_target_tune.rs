@@ -4,7 +4,7 @@
 //! perturbed starts around it.
 //!
 //! `cargo run --release --example quad_target_tune -- [--env NAME] [--preset NAME]
-//! [--linear W] [--bonus B,S] [--repeat R] [--seed S] [--steps N] [--starts K] [--start-root R]`
+//! [--linear W] [--bonus B,S] [--crash R] [--repeat R] [--seed S] [--steps N] [--starts K] [--start-root R]`
 //!
 //! Defaults: `quad-target-hover-rates-explore-linear`, TD3 `hover-r2` (or `hover`,
 //! `etgl-paper`, `default`), the variant's own
@@ -29,6 +29,7 @@ struct Args {
     preset: String,
     linear: Option<f64>,
     bonus: Option<(f64, f64)>,
+    crash: Option<f64>,
     repeat: Option<usize>,
     seed: u64,
     steps: u64,
@@ -42,6 +43,7 @@ fn parse(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
         preset: "hover-r2".into(),
         linear: None,
         bonus: None,
+        crash: None,
         repeat: None,
         seed: 200,
         steps: 150_000,
@@ -71,6 +73,14 @@ fn parse(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
                     sc.parse().map_err(|_| bad("`B,S`"))?,
                 );
                 a.bonus = Some((b, sc));
+            }
+            "--crash" => {
+                a.crash = Some(
+                    v.parse()
+                        .ok()
+                        .filter(|r: &f64| r.is_finite())
+                        .ok_or_else(|| bad("a finite number"))?,
+                );
             }
             "--repeat" => {
                 a.repeat = Some(
@@ -137,6 +147,9 @@ fn real_main() -> Result<(), BoxError> {
         cfg.precision_bonus = b;
         cfg.precision_scale = sc;
     }
+    if let Some(r) = a.crash {
+        cfg.crash_reward = r;
+    }
     if let Some(r) = a.repeat {
         cfg.action_repeat = r;
     }
@@ -179,11 +192,12 @@ fn real_main() -> Result<(), BoxError> {
         (0..a.starts).map(|k| a.start_root + k),
     )?;
     println!(
-        "{} (linear {}, bonus {}·exp(−(d/{})²), repeat {}) td3 {} seed {}: {} steps, {} episodes, {wall:.1} s | paper start: success {:.0}%, crashed {:.0}%, RMSE last 3 s {r0:.3} m | {} starts: success {:.0}%, crashed {:.0}%, RMSE {r1:.3} m",
+        "{} (linear {}, bonus {}·exp(−(d/{})²), crash {}, repeat {}) td3 {} seed {}: {} steps, {} episodes, {wall:.1} s | paper start: success {:.0}%, crashed {:.0}%, RMSE last 3 s {r0:.3} m | {} starts: success {:.0}%, crashed {:.0}%, RMSE {r1:.3} m",
         a.env,
         cfg.linear_distance_weight,
         cfg.precision_bonus,
         cfg.precision_scale,
+        cfg.crash_reward,
         cfg.action_repeat,
         a.preset,
         a.seed,
