@@ -73,8 +73,9 @@ pub struct HoverConfig {
     /// The squared term's pull `2 w_p d` vanishes at the set point: at 0.1 m it is a fifth
     /// of its pull at 0.5 m, and the cost of hovering 0.1 m off is 0.01 per step. The linear
     /// term pulls with `w_l` at every distance, so it asks for the precision of the success
-    /// radius without making the reward of far states negative (which would make ending the
-    /// episode early pay).
+    /// radius while staying moderate far out: `w_l` = 1 costs 0.87 per step at the farthest
+    /// start (0.87 m), where `w_p` = 10 costs 7.5, enough that ending the episode early
+    /// paid in tuning.
     pub position_linear: f64,
     /// Success radius (m). Default 0.1.
     pub success_radius: f64,
