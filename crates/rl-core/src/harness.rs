@@ -34,8 +34,9 @@ pub enum HarnessError {
         /// The underlying error.
         source: io::Error,
     },
-    /// A config could not be serialized.
-    #[error("could not serialize the config: {0}")]
+    /// A record (the run's config, the best evaluation's summary) could not be serialized;
+    /// the message names which.
+    #[error("could not serialize {0}")]
     Serialize(String),
     /// The env failed during evaluation.
     #[error("env error during evaluation: {0}")]
@@ -618,8 +619,8 @@ impl RunDir {
     pub fn create(root: impl Into<PathBuf>, config: &impl Serialize) -> Result<Self, HarnessError> {
         let root = root.into();
         fs::create_dir_all(&root).map_err(io_err("create directory", &root))?;
-        let toml =
-            toml::to_string_pretty(config).map_err(|e| HarnessError::Serialize(e.to_string()))?;
+        let toml = toml::to_string_pretty(config)
+            .map_err(|e| HarnessError::Serialize(format!("the config: {e}")))?;
         atomic_write(&root.join("config.toml"), toml.as_bytes())?;
         Self::open_logs(root, false)
     }

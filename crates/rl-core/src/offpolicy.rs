@@ -628,8 +628,9 @@ where
                 success_rate: ev.success_rate,
                 episodes: ev.returns.len(),
             };
-            let json = serde_json::to_string_pretty(&record)
-                .map_err(|e| TrainError::from(HarnessError::Serialize(e.to_string())))?;
+            let json = serde_json::to_string_pretty(&record).map_err(|e| {
+                TrainError::from(HarnessError::Serialize(format!("{BEST_FILE}: {e}")))
+            })?;
             crate::harness::atomic_write(&dir.join(BEST_FILE), json.as_bytes())
                 .map_err(TrainError::from)?;
         }
