@@ -759,7 +759,11 @@ impl Env for QuadTargetEnv {
             let a = (phi * phi + theta * theta + psi * psi).sqrt();
             (1.0 - (c.distance_weight * d * d + c.angle_weight * a)).tanh()
                 - c.linear_distance_weight * d
-                + c.precision_bonus * (-(d / c.precision_scale).powi(2)).exp()
+                + if c.precision_bonus > 0.0 {
+                    c.precision_bonus * (-(d / c.precision_scale).powi(2)).exp()
+                } else {
+                    0.0
+                }
         };
         let truncated = !crashed && self.agent_steps >= self.max_agent_steps;
         let mut info = Info::new().with(TRACKING_ERROR, d);
