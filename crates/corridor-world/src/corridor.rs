@@ -97,6 +97,22 @@ impl Default for CorridorRewards {
     }
 }
 
+/// How a flight that reaches [`CorridorConfig::max_steps`] ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum TimeLimitRule {
+    /// A terminal step rewarded [`CorridorRewards::time_limit`] (the thesis's Table 4.3): no
+    /// learner bootstraps from it.
+    #[default]
+    Terminal,
+    /// A truncation (ours): the step keeps its usual reward, `truncated` is set and
+    /// `terminated` is not, so a learner bootstraps from the last observation, as for a
+    /// limit that is not part of the task (Pardo et al. 2018, "Time limits in reinforcement
+    /// learning", partial-episode bootstrapping). The observation carries no time, so a
+    /// terminal limit is a penalty the agent cannot foresee.
+    Truncate,
+}
+
 /// Settings of `corridor-static`. `Default` is the thesis (paper values where it gives them, ours
 /// marked).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -129,6 +145,8 @@ pub struct CorridorConfig {
     pub action_history: usize,
     /// Reward values (paper).
     pub rewards: CorridorRewards,
+    /// How the time limit ends a flight (paper: a terminal step, [`TimeLimitRule::Terminal`]).
+    pub time_limit: TimeLimitRule,
 }
 
 impl Default for CorridorConfig {
@@ -147,6 +165,7 @@ impl Default for CorridorConfig {
             max_steps: 400,
             action_history: 10,
             rewards: CorridorRewards::default(),
+            time_limit: TimeLimitRule::Terminal,
         }
     }
 }
@@ -188,6 +207,12 @@ impl CorridorConfig {
     /// Sets the time limit in agent steps.
     pub fn with_max_steps(mut self, max_steps: usize) -> Self {
         self.max_steps = max_steps;
+        self
+    }
+
+    /// Sets how the time limit ends a flight.
+    pub fn with_time_limit(mut self, rule: TimeLimitRule) -> Self {
+        self.time_limit = rule;
         self
     }
 
@@ -556,7 +581,8 @@ impl Core {
             (rw.collision, true)
         } else if goal {
             (rw.goal, true)
-        } else if self.steps >= self.cfg.max_steps {
+        } else if self.steps >= self.cfg.max_steps && self.cfg.time_limit == TimeLimitRule::Terminal
+        {
             (rw.time_limit, true)
         } else {
             (
@@ -566,14 +592,15 @@ impl Core {
                 false,
             )
         };
-        self.live = !terminated;
+        let truncated = !terminated && self.steps >= self.cfg.max_steps;
+        self.live = !terminated && !truncated;
         let obs = self.observe()?;
         self.prev_dist = per_axis(&self.state.position, &self.goal);
         Ok(Step {
             obs,
             reward,
             terminated,
-            truncated: false,
+            truncated,
             info: self.info(goal && !out.collided),
         })
     }

@@ -33,7 +33,7 @@ use kestrel_raycast::{Aabb, Camera, Cylinder, Plane, Primitive, Scene};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 
-use crate::corridor::{CorridorConfig, DISCRETE_ACTIONS, HOVER};
+use crate::corridor::{CorridorConfig, DISCRETE_ACTIONS, HOVER, TimeLimitRule};
 use crate::error::{CorridorError, check_positive};
 use crate::kinematics::{FirstOrderVelocity, KinematicState};
 
@@ -641,7 +641,7 @@ impl CorridorDynamic {
             (rw.collision, true)
         } else if goal {
             (rw.goal, true)
-        } else if self.steps >= b.max_steps {
+        } else if self.steps >= b.max_steps && b.time_limit == TimeLimitRule::Terminal {
             (rw.time_limit, true)
         } else {
             let d_prev = (p_prev - self.goal).norm();
@@ -657,14 +657,15 @@ impl CorridorDynamic {
                 false,
             )
         };
-        self.live = !terminated;
+        let truncated = !terminated && self.steps >= b.max_steps;
+        self.live = !terminated && !truncated;
         self.vector_into(&mut obs[3 * hw..]);
         self.prev_dist = per_axis(&p, &self.goal);
         Ok(Step {
             obs,
             reward,
             terminated,
-            truncated: false,
+            truncated,
             info: self.info(goal && !collided),
         })
     }

@@ -61,7 +61,7 @@ pub use channel::{
 };
 pub use corridor::{
     CorridorConfig, CorridorRewards, CorridorStatic, CorridorStaticContinuous, DISCRETE_ACTIONS,
-    HOVER,
+    HOVER, TimeLimitRule,
 };
 pub use dynamic::{CorridorDynamic, DynamicConfig, MovingObstacle, MovingShape};
 pub use error::CorridorError;

@@ -1,7 +1,9 @@
 //! corridor-static: env contract, scripted rewards (Table 4.3), swept collisions, passability.
 
 use kestrel_core::{Env, EnvError, check_env};
-use kestrel_corridor::{CorridorConfig, CorridorStatic, CorridorStaticContinuous, HOVER};
+use kestrel_corridor::{
+    CorridorConfig, CorridorStatic, CorridorStaticContinuous, HOVER, TimeLimitRule,
+};
 use kestrel_raycast::{CorridorPart, LevelShift, Primitive};
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
@@ -95,6 +97,44 @@ fn hover_and_time_limit_rewards() {
     assert!(c.terminated && !c.truncated);
     assert_eq!(c.info.success(), Some(false));
     assert_eq!(env.step(&HOVER).unwrap_err(), EnvError::NeedsReset);
+}
+
+/// With `TimeLimitRule::Truncate` the last step keeps the hover penalty, is truncated and not
+/// terminated, and still needs a reset; the flight up to it is the terminal rule's, step
+/// for step.
+#[test]
+fn truncated_time_limit() {
+    let mut term = CorridorStatic::new(small().with_max_steps(3)).unwrap();
+    let mut trunc = CorridorStatic::new(
+        small()
+            .with_max_steps(3)
+            .with_time_limit(TimeLimitRule::Truncate),
+    )
+    .unwrap();
+    assert_eq!(
+        term.reset(Some(2)).unwrap().0,
+        trunc.reset(Some(2)).unwrap().0
+    );
+    for k in 0..3 {
+        let (a, b) = (term.step(&HOVER).unwrap(), trunc.step(&HOVER).unwrap());
+        assert_eq!(a.obs, b.obs);
+        assert_eq!(b.reward, -0.5);
+        assert!(!b.terminated);
+        assert_eq!(b.truncated, k == 2);
+        assert_eq!(a.terminated, k == 2);
+    }
+    assert_eq!(trunc.step(&HOVER).unwrap_err(), EnvError::NeedsReset);
+    // Continuous actions share the rule: the hover band's −1.5 at the truncated step.
+    let mut cont = CorridorStaticContinuous::new(
+        small()
+            .with_max_steps(1)
+            .with_time_limit(TimeLimitRule::Truncate),
+    )
+    .unwrap();
+    cont.reset(Some(2)).unwrap();
+    let s = cont.step(&vec![0.0, 0.0, 0.0]).unwrap();
+    assert!(s.truncated && !s.terminated);
+    assert_eq!(s.reward, -1.5);
 }
 
 #[test]

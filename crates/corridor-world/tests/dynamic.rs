@@ -1,7 +1,9 @@
 //! corridor-dynamic: env contract, obstacle motion, stacked frames, swept contacts.
 
 use kestrel_core::{Env, check_env};
-use kestrel_corridor::{CorridorDynamic, DynamicConfig, MovingObstacle, MovingShape};
+use kestrel_corridor::{
+    CorridorDynamic, DynamicConfig, HOVER, MovingObstacle, MovingShape, TimeLimitRule,
+};
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
 
@@ -15,6 +17,29 @@ fn check_env_passes_training_and_shuffled() {
     check_env(&mut env, 1).unwrap();
     let mut env = CorridorDynamic::new(small().with_max_steps(40).with_shuffle(true)).unwrap();
     check_env(&mut env, 2).unwrap();
+}
+
+/// The time limit: −100 and terminated by default (the thesis), the hover penalty and
+/// truncated with `TimeLimitRule::Truncate`.
+#[test]
+fn time_limit_rules() {
+    for (rule, reward, terminated) in [
+        (TimeLimitRule::Terminal, -100.0, true),
+        (TimeLimitRule::Truncate, -0.5, false),
+    ] {
+        let mut cfg = small().with_max_steps(2);
+        cfg.base = cfg.base.with_time_limit(rule);
+        let mut env = CorridorDynamic::new(cfg).unwrap();
+        env.reset(Some(4)).unwrap();
+        assert!(!env.step(&HOVER).unwrap().done());
+        let s = env.step(&HOVER).unwrap();
+        assert_eq!(s.reward, reward, "{rule:?}");
+        assert_eq!(
+            (s.terminated, s.truncated),
+            (terminated, !terminated),
+            "{rule:?}"
+        );
+    }
 }
 
 #[test]

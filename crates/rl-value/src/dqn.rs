@@ -152,6 +152,14 @@ pub struct DqnConfig {
     pub loss: TdLoss,
     /// Global gradient-norm clip (ours: 10, as SB3; `None`: no clip).
     pub max_grad_norm: Option<f32>,
+    /// Every env reward is multiplied by this before it is stored and learned from (ours: 1,
+    /// no scaling). The Q-values are then in these units; the greedy policy would not change
+    /// under an exact scale of every return, but learning does: the Huber loss is quadratic
+    /// only within δ of the target, and Adam moves each weight by about `lr` a step, so a
+    /// Q-network fitted to returns of ±100 at lr 1e-4 stays near 0 (docs/results/corridor.md,
+    /// "The values the corridor's Q-networks learn").
+    #[serde(default = "one")]
+    pub reward_scale: f32,
     /// ε-greedy schedule (paper: 1.0 → 0.1 over the first 1M frames; ours: over 10% of
     /// training).
     pub exploration: EpsilonSchedule,
@@ -176,6 +184,10 @@ fn yes() -> bool {
     true
 }
 
+fn one() -> f32 {
+    1.0
+}
+
 impl Default for DqnConfig {
     fn default() -> Self {
         Self {
@@ -190,6 +202,7 @@ impl Default for DqnConfig {
             target_update: TargetUpdate::Hard { every: 10_000 },
             loss: TdLoss::Huber { delta: 1.0 },
             max_grad_norm: Some(10.0),
+            reward_scale: 1.0,
             exploration: EpsilonSchedule::default(),
             per: None,
             n_step: 1,
@@ -239,6 +252,7 @@ impl DqnConfig {
         if let Some(m) = self.max_grad_norm {
             config::positive("max_grad_norm", m)?;
         }
+        config::positive("reward_scale", self.reward_scale)?;
         if let Some(p) = &self.per {
             p.validate()?;
         }
@@ -848,7 +862,7 @@ impl OffPolicyAlgorithm for Dqn {
         self.replay.push(&Transition {
             obs: e.obs,
             action: &[*e.action as f32],
-            reward: e.reward as f32,
+            reward: (e.reward * f64::from(self.agent.config.reward_scale)) as f32,
             next_obs: e.next_obs,
             terminated: e.terminated,
             truncated: e.truncated,
@@ -981,5 +995,65 @@ mod replay_choice {
             ..c
         };
         assert!(matches!(replay(&per, &space(1.0, 1)), Replay::Per(_)));
+    }
+}
+
+#[cfg(test)]
+mod reward_scale {
+    use super::*;
+    use kestrel_core::BoxSpace;
+
+    fn dqn(scale: f32) -> Dqn {
+        let config = DqnConfig {
+            reward_scale: scale,
+            batch_size: 4,
+            buffer_size: 16,
+            net: QNetConfig {
+                hidden: vec![8],
+                ..QNetConfig::default()
+            },
+            ..DqnConfig::default()
+        };
+        let obs = Space::Box(BoxSpace::new(vec![-1.0; 2], vec![1.0; 2], vec![2]).unwrap());
+        Dqn::new(&config, &obs, &Space::Discrete(3), SeedStream::new(7)).unwrap()
+    }
+
+    /// The replay holds `reward_scale · r`: every sampled reward of a buffer filled with
+    /// rewards of −100 is −100 · 0.01 = −1.
+    #[test]
+    fn stored_rewards_are_scaled() {
+        for (scale, want) in [(1.0f32, -100.0f32), (0.01, -1.0)] {
+            let mut d = dqn(scale);
+            for i in 0..6 {
+                let obs = [0.1 * i as f32, 0.0];
+                d.observe(&Experience {
+                    obs: &obs,
+                    action: &1,
+                    reward: -100.0,
+                    next_obs: &obs,
+                    terminated: true,
+                    truncated: false,
+                })
+                .unwrap();
+            }
+            d.replay
+                .sample_into(&mut d.batch, &mut d.sample_rng)
+                .unwrap();
+            for &r in d.batch.rewards() {
+                assert!((r - want).abs() < 1e-6, "scale {scale}: {r} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_scale_that_is_not_positive_is_rejected() {
+        for bad in [0.0f32, -1.0, f32::NAN] {
+            let c = DqnConfig {
+                reward_scale: bad,
+                ..DqnConfig::default()
+            };
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("reward_scale"), "{e}");
+        }
     }
 }
