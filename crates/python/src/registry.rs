@@ -1,0 +1,209 @@
+//! The envs `kestrel_gym` knows by name: the same names, descriptions and makers as the
+//! `kestrel` CLI's registry (`src/registry.rs` of the root package), built here from the
+//! env crates directly, so that this crate does not depend on the CLI.
+
+use kestrel_core::{DynContinuousEnv, DynDiscreteEnv, EnvError, wrappers::TimeLimit};
+use kestrel_classic::{CartPole, MountainCarContinuous, Pendulum};
+
+/// A built env. The classic-control envs keep their concrete types so that their state can
+/// be read and set (the gymnasium-equality tests start both sides from one state).
+pub enum Inner {
+    /// `pendulum`.
+    Pendulum(TimeLimit<Pendulum>),
+    /// `cartpole`.
+    CartPole(TimeLimit<CartPole>),
+    /// `mountain-car-continuous`.
+    MountainCar(TimeLimit<MountainCarContinuous>),
+    /// Any other env with box actions.
+    Continuous(DynContinuousEnv),
+    /// Any other env with discrete actions.
+    Discrete(DynDiscreteEnv),
+}
+
+/// Every registered env as `(name, description)`, in the CLI's display order.
+pub fn entries() -> Vec<(&'static str, &'static str)> {
+    let mut all = vec![
+        ("pendulum", "Pendulum-v1 (gymnasium-exact), 200 steps"),
+        ("cartpole", "CartPole-v1 (gymnasium-exact), 500 steps"),
+        (
+            "mountain-car-continuous",
+            "MountainCarContinuous-v0 (gymnasium-exact), 999 steps",
+        ),
+        (
+            "quad-target",
+            "quadrotor target reaching, docs/papers.md §2: 36-D obs, 4 rotor speeds, 15 s",
+        ),
+        (
+            "quad-target-hover",
+            "quad-target with rotor speeds around hover, w_hover (1 + 0.1 a) (ours)",
+        ),
+        (
+            "quad-target-hover-rates",
+            "quad-target-hover with the body rates observed: 45-D obs (ours)",
+        ),
+        (
+            "quad-target-hover-rates-linear",
+            "quad-target-hover-rates with 0.05 d subtracted from the reward (ours)",
+        ),
+        (
+            "quad-target-hover-rates-explore",
+            "quad-target-hover-rates from exploring starts around the climb (ours)",
+        ),
+        (
+            "quad-target-hover-rates-explore-linear",
+            "quad-target-hover-rates-explore with 0.05 d subtracted from the reward (ours)",
+        ),
+        (
+            "quad-target-hover-rates-explore-linear-r5",
+            "quad-target-hover-rates-explore-linear, each action held 50 ms (ours)",
+        ),
+        (
+            "quad-target-hover-rates-explore-linear-r10",
+            "quad-target-hover-rates-explore-linear, each action held 0.1 s (ours)",
+        ),
+        (
+            "quad-target-hover-rates-explore-linear4x-r2",
+            "quad-target-hover-rates-explore with 0.2 d subtracted, each action held 20 ms (ours)",
+        ),
+        (
+            "quad-hover-crazyflie",
+            "Crazyflie 2.x hover and position task, normalized RPM actions",
+        ),
+        (
+            "quad-hover-crazyflie-linear-r2",
+            "Crazyflie hover, linear distance cost, each action held 20 ms (50 Hz)",
+        ),
+        (
+            "corridor-static",
+            "thesis corridor, 4 lattice levels, 150x150 depth + state, 6 actions",
+        ),
+        (
+            "corridor-static-continuous",
+            "thesis corridor, 150x150 depth + state, velocity in [-1, 1]^3",
+        ),
+        (
+            "corridor-dynamic",
+            "thesis corridor with moving obstacles, 3 stacked depth frames, 6 actions",
+        ),
+        (
+            "corridor-dynamic-shuffled",
+            "dynamic corridor, test layout with shuffled levels",
+        ),
+        (
+            "corridor-static-small",
+            "reduced thesis corridor (--quick): 2 levels in 20 m, 40x40 depth, 6 actions",
+        ),
+        (
+            "corridor-static-continuous-small",
+            "reduced thesis corridor (--quick), velocity in [-1, 1]^3",
+        ),
+        (
+            "corridor-dynamic-small",
+            "reduced dynamic corridor (--quick): 2 levels, 3 stacked 40x40 depth frames",
+        ),
+        (
+            "corridor-dynamic-shuffled-small",
+            "reduced dynamic corridor, test layout with shuffled levels",
+        ),
+        (
+            "channel",
+            "I-TD3 narrow obstacle channel, quadrotor under PID attitude control",
+        ),
+        (
+            "channel-progress",
+            "the I-TD3 channel with the baselines' symmetric progress reward",
+        ),
+        (
+            "tracking",
+            "60x60 m arena, moving ground target seen through a simulated detector",
+        ),
+        (
+            "tracking-continuous",
+            "tracking with [forward speed, yaw rate] in [-1, 1]^2 for DDPG and SAC",
+        ),
+    ];
+    all.extend(kestrel_di::registry::ENV_DESCRIPTIONS);
+    all
+}
+
+/// Builds the env registered as `name`; an unknown name lists the known ones.
+pub fn build(name: &str) -> Result<Inner, EnvError> {
+    match name {
+        "pendulum" => return Ok(Inner::Pendulum(kestrel_classic::make_pendulum())),
+        "cartpole" => return Ok(Inner::CartPole(kestrel_classic::make_cartpole())),
+        "mountain-car-continuous" => {
+            return Ok(Inner::MountainCar(
+                kestrel_classic::make_mountain_car_continuous(),
+            ));
+        }
+        _ => {}
+    }
+    if let Some(env) = kestrel_quad::make_env(name) {
+        return Ok(Inner::Continuous(env));
+    }
+    if let Some(env) = kestrel_corridor::make_discrete_env(name) {
+        return Ok(Inner::Discrete(env));
+    }
+    if let Some(env) = kestrel_corridor::make_continuous_env(name) {
+        return Ok(Inner::Continuous(env));
+    }
+    if kestrel_di::registry::DISCRETE_ENV_NAMES.contains(&name) {
+        return kestrel_di::registry::make_discrete(name)
+            .map(Inner::Discrete)
+            .map_err(EnvError::from);
+    }
+    if kestrel_di::registry::CONTINUOUS_ENV_NAMES.contains(&name) {
+        return kestrel_di::registry::make_continuous(name)
+            .map(Inner::Continuous)
+            .map_err(EnvError::from);
+    }
+    let known: Vec<&str> = entries().iter().map(|e| e.0).collect();
+    Err(EnvError::Config(format!(
+        "unknown env `{name}`; known envs: {}",
+        known.join(", ")
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_entry_builds_and_names_are_unique() {
+        let all = entries();
+        for (name, _) in &all {
+            assert!(build(name).is_ok(), "{name}");
+        }
+        let mut names: Vec<_> = all.iter().map(|e| e.0).collect();
+        let n = names.len();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), n);
+    }
+
+    /// Every name the env crates export is registered here, so that a new env in a crate
+    /// cannot be forgotten by the Python bindings.
+    #[test]
+    fn every_crate_env_is_registered() {
+        let names: Vec<_> = entries().iter().map(|e| e.0).collect();
+        let crate_names = kestrel_quad::ENV_NAMES
+            .iter()
+            .chain(&kestrel_corridor::DISCRETE_ENV_NAMES)
+            .chain(&kestrel_corridor::CONTINUOUS_ENV_NAMES)
+            .chain(&kestrel_di::registry::DISCRETE_ENV_NAMES)
+            .chain(&kestrel_di::registry::CONTINUOUS_ENV_NAMES);
+        for name in crate_names {
+            assert!(names.contains(name), "{name} is not registered");
+        }
+        assert_eq!(names.len(), 3 + 11 + 7 + 5 + 16);
+    }
+
+    #[test]
+    fn unknown_names_list_the_known_ones() {
+        let Err(err) = build("nope") else {
+            panic!("built an env called nope")
+        };
+        let msg = err.to_string();
+        assert!(msg.contains("nope") && msg.contains("corridor-static"), "{msg}");
+    }
+}
