@@ -174,9 +174,9 @@ impl EnvCore {
             (Inner::CartPole(e), Action::Discrete(a)) => e.step(&(a as usize)),
             (Inner::Discrete(e), Action::Discrete(a)) => e.step(&(a as usize)),
             // validate() has matched the action's kind to the space's.
-            (Inner::CartPole(_) | Inner::Discrete(_), Action::Box(_)) => Err(EnvError::Invalid(
-                "a box action for a discrete env".into(),
-            )),
+            (Inner::CartPole(_) | Inner::Discrete(_), Action::Box(_)) => {
+                Err(EnvError::Invalid("a box action for a discrete env".into()))
+            }
         })
     }
 
@@ -217,9 +217,7 @@ impl EnvCore {
             Inner::CartPole(e) => e
                 .inner_mut()
                 .set_state([state[0], state[1], state[2], state[3]]),
-            Inner::MountainCar(e) => e
-                .inner_mut()
-                .set_state([state[0] as f32, state[1] as f32]),
+            Inner::MountainCar(e) => e.inner_mut().set_state([state[0] as f32, state[1] as f32]),
             _ => unreachable!("checked above"),
         }
         self.poisoned = false;
@@ -266,7 +264,9 @@ impl VecCore {
     /// `n ≥ 1` envs registered as `name`, stepped on rayon's pool if `parallel`.
     pub fn new(name: &str, n: usize, parallel: bool) -> Result<Self, EnvError> {
         if n == 0 {
-            return Err(EnvError::Config("a vector env needs at least one env".into()));
+            return Err(EnvError::Config(
+                "a vector env needs at least one env".into(),
+            ));
         }
         let envs = (0..n)
             .map(|_| EnvCore::new(name))
@@ -315,30 +315,41 @@ impl VecCore {
         Ok(())
     }
 
+    /// Runs `f` on every env with its item of `items`, in parallel if asked; the results
+    /// come back in env order.
+    fn each<T, R, F>(&mut self, items: Vec<T>, f: F) -> Vec<R>
+    where
+        T: Send,
+        R: Send,
+        F: Fn((&mut EnvCore, &mut bool), T) -> R + Sync + Send,
+    {
+        let envs = self.envs.iter_mut().zip(self.autoreset.iter_mut());
+        if self.parallel {
+            let envs: Vec<_> = envs.collect();
+            envs.into_par_iter()
+                .zip(items)
+                .map(|(e, t)| f(e, t))
+                .collect()
+        } else {
+            envs.zip(items).map(|(e, t)| f(e, t)).collect()
+        }
+    }
+
     /// Resets every env, env `i` with `seeds[i]`, and clears pending autoresets.
     pub fn reset(&mut self, seeds: &[Option<u64>]) -> Result<(Vec<f32>, Vec<Info>), EnvError> {
         self.check_len("seeds", seeds.len())?;
+        let results = self.each(seeds.to_vec(), |(env, pending), seed| {
+            *pending = false;
+            env.reset(seed)
+        });
         let d = self.obs_dim;
         let mut obs = vec![0.0f32; self.envs.len() * d];
-        let mut infos = vec![Info::new(); self.envs.len()];
-        let work = |((env, seed), (row, info)): ((&mut EnvCore, &Option<u64>), (&mut [f32], &mut Info))| {
-            let (o, i) = env.reset(*seed)?;
-            copy_obs(row, &o)?;
-            *info = i;
-            Ok::<(), EnvError>(())
-        };
-        let items = self
-            .envs
-            .iter_mut()
-            .zip(seeds)
-            .zip(obs.chunks_mut(d.max(1)).zip(infos.iter_mut()));
-        if self.parallel {
-            // Collected first, so that each env is one work item of an indexed iterator.
-            items.collect::<Vec<_>>().into_par_iter().try_for_each(work)?;
-        } else {
-            items.into_iter().try_for_each(work)?;
+        let mut infos = Vec::with_capacity(self.envs.len());
+        for (i, r) in results.into_iter().enumerate() {
+            let (o, info) = r?;
+            copy_obs(&mut obs[i * d..(i + 1) * d], &o)?;
+            infos.push(info);
         }
-        self.autoreset.iter_mut().for_each(|r| *r = false);
         Ok((obs, infos))
     }
 
@@ -358,51 +369,47 @@ impl VecCore {
                     .map_err(|e| EnvError::Invalid(format!("env {i}: {e}")))?;
             }
         }
+        let items: Vec<_> = actions
+            .iter()
+            .copied()
+            .zip(reset_seeds.iter().copied())
+            .collect();
+        let results = self.each(
+            items,
+            |(env, pending), (action, seed)| -> Result<Step<Vec<f32>>, EnvError> {
+                if *pending {
+                    let (obs, info) = env.reset(seed)?;
+                    *pending = false;
+                    Ok(Step {
+                        obs,
+                        reward: 0.0,
+                        terminated: false,
+                        truncated: false,
+                        info,
+                    })
+                } else {
+                    let s = env.step(action)?;
+                    *pending = s.done();
+                    Ok(s)
+                }
+            },
+        );
         let n = self.envs.len();
         let d = self.obs_dim;
         let mut out = VecStep {
             obs: vec![0.0; n * d],
-            rewards: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            infos: vec![Info::new(); n],
+            rewards: Vec::with_capacity(n),
+            terminated: Vec::with_capacity(n),
+            truncated: Vec::with_capacity(n),
+            infos: Vec::with_capacity(n),
         };
-        let work = |(((env, reset), (a, seed)), (row, (rew, (term, (trunc, info))))): (
-            ((&mut EnvCore, &mut bool), (&Action<'_>, &Option<u64>)),
-            (&mut [f32], (&mut f64, (&mut bool, (&mut bool, &mut Info)))),
-        )| {
-            if *reset {
-                let (o, i) = env.reset(*seed)?;
-                copy_obs(row, &o)?;
-                *info = i;
-                *reset = false;
-            } else {
-                let s = env.step(*a)?;
-                copy_obs(row, &s.obs)?;
-                (*rew, *term, *trunc, *info) = (s.reward, s.terminated, s.truncated, s.info);
-                *reset = s.terminated || s.truncated;
-            }
-            Ok::<(), EnvError>(())
-        };
-        let items = self
-            .envs
-            .iter_mut()
-            .zip(self.autoreset.iter_mut())
-            .zip(actions.iter().zip(reset_seeds))
-            .zip(
-                out.obs.chunks_mut(d.max(1)).zip(
-                    out.rewards.iter_mut().zip(
-                        out.terminated
-                            .iter_mut()
-                            .zip(out.truncated.iter_mut().zip(out.infos.iter_mut())),
-                    ),
-                ),
-            );
-        if self.parallel {
-            // Collected first, so that each env is one work item of an indexed iterator.
-            items.collect::<Vec<_>>().into_par_iter().try_for_each(work)?;
-        } else {
-            items.into_iter().try_for_each(work)?;
+        for (i, r) in results.into_iter().enumerate() {
+            let s: Step<Vec<f32>> = r?;
+            copy_obs(&mut out.obs[i * d..(i + 1) * d], &s.obs)?;
+            out.rewards.push(s.reward);
+            out.terminated.push(s.terminated);
+            out.truncated.push(s.truncated);
+            out.infos.push(s.info);
         }
         Ok(out)
     }
@@ -450,14 +457,16 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::needless_range_loop)] // as in the workspace's lints
     fn vector_env_equals_single_envs_with_next_step_autoreset() {
         for parallel in [false, true] {
             let n = 3;
             let mut v = VecCore::new("cartpole", n, parallel).unwrap();
             let seeds: Vec<_> = (0..n as u64).map(|i| Some(10 + i)).collect();
             let (obs, _) = v.reset(&seeds).unwrap();
-            let mut traj: Vec<Vec<Vec<f32>>> =
-                (0..n).map(|i| vec![obs[i * 4..i * 4 + 4].to_vec()]).collect();
+            let mut traj: Vec<Vec<Vec<f32>>> = (0..n)
+                .map(|i| vec![obs[i * 4..i * 4 + 4].to_vec()])
+                .collect();
             let actions: Vec<Vec<i64>> = (0..n)
                 .map(|i| (0..200).map(|t| ((t * 7 + i * 3) % 5 % 2) as i64).collect())
                 .collect();
@@ -515,7 +524,10 @@ mod tests {
         env.reset(Some(0)).unwrap();
         assert!(matches!(
             env.step(Action::Box(&[0.0, 1.0])),
-            Err(EnvError::ActionShape { expected: 1, got: 2 })
+            Err(EnvError::ActionShape {
+                expected: 1,
+                got: 2
+            })
         ));
         assert!(matches!(
             env.step(Action::Box(&[f32::NAN])),
@@ -540,7 +552,11 @@ mod tests {
         assert_eq!(env.state().unwrap(), vec![std::f64::consts::PI, 0.0]);
         // Hanging straight down at rest with no torque: the cost is π² (angle −π ≡ π).
         let s = env.step(Action::Box(&[0.0])).unwrap();
-        assert!((s.reward + std::f64::consts::PI.powi(2)).abs() < 1e-9, "{}", s.reward);
+        assert!(
+            (s.reward + std::f64::consts::PI.powi(2)).abs() < 1e-9,
+            "{}",
+            s.reward
+        );
         assert!(env.set_state(&[0.0]).is_err());
         assert!(env.set_state(&[f64::NAN, 0.0]).is_err());
         let mut di = EnvCore::new("di-s1").unwrap();

@@ -49,8 +49,9 @@ fn to_py_err(e: EnvError) -> PyErr {
 }
 
 fn lock<T>(m: &Mutex<T>) -> PyResult<MutexGuard<'_, T>> {
-    m.lock()
-        .map_err(|_| PyRuntimeError::new_err("the env's lock is poisoned (an earlier call panicked)"))
+    m.lock().map_err(|_| {
+        PyRuntimeError::new_err("the env's lock is poisoned (an earlier call panicked)")
+    })
 }
 
 /// A space as nested tuples the Python side turns into gymnasium spaces:
@@ -149,6 +150,24 @@ fn discrete_action(action: &Bound<'_, PyAny>) -> PyResult<i64> {
     })
 }
 
+/// What `_RustEnv.step` returns: `(flat_obs, reward, terminated, truncated, info)`.
+type StepResult<'py> = (
+    Bound<'py, PyArray1<f32>>,
+    f64,
+    bool,
+    bool,
+    Bound<'py, PyDict>,
+);
+
+/// What `_RustVecEnv.step` returns: `(obs, rewards, terminated, truncated, info)`.
+type VecStepResult<'py> = (
+    Bound<'py, PyAny>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyDict>,
+);
+
 /// One Kestrel env, by its registered name. Observations are flat `float32` arrays.
 #[pyclass(name = "_RustEnv", module = "kestrel_gym._core", frozen)]
 struct PyEnv {
@@ -207,17 +226,7 @@ impl PyEnv {
 
     /// Applies one action (an integer, or a flat `float32` array). Returns
     /// `(flat_obs, reward, terminated, truncated, info)`.
-    fn step<'py>(
-        &self,
-        py: Python<'py>,
-        action: &Bound<'py, PyAny>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f32>>,
-        f64,
-        bool,
-        bool,
-        Bound<'py, PyDict>,
-    )> {
+    fn step<'py>(&self, py: Python<'py>, action: &Bound<'py, PyAny>) -> PyResult<StepResult<'py>> {
         let step = if self.discrete {
             let a = discrete_action(action)?;
             py.detach(|| lock(&self.core).map(|mut c| c.step(Action::Discrete(a))))?
@@ -321,19 +330,12 @@ impl PyVecEnv {
     /// Steps every env: `actions` is `(n,)` `int64` (discrete) or `(n, act_dim)` `float32`;
     /// an env pending autoreset is reset with `reset_seeds[i]` instead. Returns
     /// `(obs, rewards, terminated, truncated, batched info)` as arrays.
-    #[allow(clippy::type_complexity)]
     fn step<'py>(
         &self,
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
         reset_seeds: Vec<Option<u64>>,
-    ) -> PyResult<(
-        Bound<'py, PyAny>,
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<bool>>,
-        Bound<'py, PyArray1<bool>>,
-        Bound<'py, PyDict>,
-    )> {
+    ) -> PyResult<VecStepResult<'py>> {
         let step = if self.discrete {
             let arr: PyReadonlyArray1<'_, i64> = actions.extract().map_err(|_| {
                 PyValueError::new_err(format!(
@@ -367,10 +369,7 @@ impl PyVecEnv {
                 )));
             }
             let flat: Vec<f32> = arr.as_array().iter().copied().collect();
-            let acts: Vec<Action<'_>> = flat
-                .chunks(self.act_dim.max(1))
-                .map(Action::Box)
-                .collect();
+            let acts: Vec<Action<'_>> = flat.chunks(self.act_dim.max(1)).map(Action::Box).collect();
             py.detach(|| lock(&self.core).map(|mut c| c.step(&acts, &reset_seeds)))?
         }
         .map_err(to_py_err)?;

@@ -2,8 +2,8 @@
 //! `kestrel` CLI's registry (`src/registry.rs` of the root package), built here from the
 //! env crates directly, so that this crate does not depend on the CLI.
 
-use kestrel_core::{DynContinuousEnv, DynDiscreteEnv, EnvError, wrappers::TimeLimit};
 use kestrel_classic::{CartPole, MountainCarContinuous, Pendulum};
+use kestrel_core::{DynContinuousEnv, DynDiscreteEnv, EnvError, wrappers::TimeLimit};
 
 /// A built env. The classic-control envs keep their concrete types so that their state can
 /// be read and set (the gymnasium-equality tests start both sides from one state).
@@ -204,6 +204,9 @@ mod tests {
             panic!("built an env called nope")
         };
         let msg = err.to_string();
-        assert!(msg.contains("nope") && msg.contains("corridor-static"), "{msg}");
+        assert!(
+            msg.contains("nope") && msg.contains("corridor-static"),
+            "{msg}"
+        );
     }
 }
