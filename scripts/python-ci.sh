@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# The Python bindings' test suite (crates/python, package kestrel-gym): builds and installs
+# the package into a venv with pip (maturin from PyPI), installs gymnasium, numpy and
+# pytest, and runs the pytest suite, which checks every registered env with gymnasium's
+# env checker and the classic envs against gymnasium's own.
+#
+#   scripts/python-ci.sh            # venv in target/pyvenv (kept: warm runs reuse it)
+#
+# Environment: PYTHON (default python3), KESTREL_PY_VENV (the venv's folder),
+# CARGO_BUILD_JOBS (default 2). Without a python3 that can make a venv it prints
+# "python tests SKIPPED: ..." and exits 0, so that a Rust-only machine is unaffected.
+set -euo pipefail
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+py="${PYTHON:-python3}"
+
+if ! command -v "$py" >/dev/null 2>&1; then
+    echo "python tests SKIPPED: no $py on PATH"
+    exit 0
+fi
+if ! "$py" -c 'import sys, venv, ensurepip; sys.exit(sys.version_info < (3, 9))' >/dev/null 2>&1; then
+    echo "python tests SKIPPED: $py is older than 3.9 or lacks venv/ensurepip"
+    exit 0
+fi
+
+venv="${KESTREL_PY_VENV:-$root/target/pyvenv}"
+start=$(date +%s)
+if [ ! -x "$venv/bin/python" ]; then
+    mkdir -p "$(dirname "$venv")"
+    if ! "$py" -m venv "$venv"; then
+        rm -rf "$venv"
+        echo "python tests SKIPPED: $py -m venv failed"
+        exit 0
+    fi
+fi
+export CARGO_BUILD_JOBS="${CARGO_BUILD_JOBS:-2}"
+export PIP_DISABLE_PIP_VERSION_CHECK=1
+
+echo "python-ci: installing gymnasium, numpy, pytest and kestrel-gym into $venv"
+nice -n 15 "$venv/bin/python" -m pip install --quiet gymnasium numpy pytest
+# --force-reinstall of our package only: the version does not change between commits.
+nice -n 15 "$venv/bin/python" -m pip install --quiet --force-reinstall --no-deps "$root/crates/python"
+echo "python-ci: installed in $(( $(date +%s) - start )) s"
+
+# The CLI-registry test compares with `kestrel list` when a release build is at hand.
+cd "$root/crates/python"
+nice -n 15 "$venv/bin/python" -m pytest -q -p no:cacheprovider tests
+echo "python-ci: done in $(( $(date +%s) - start )) s"
