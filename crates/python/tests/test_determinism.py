@@ -108,7 +108,7 @@ def test_vector_env_equals_gymnasium_sync_vector_env(name, n, steps):
         for k in i1:
             np.testing.assert_array_equal(i1[k], i2[k], err_msg=k)
         ends += int(np.sum(te1 | tr1))
-        assert o1 in ours.observation_space if not isinstance(o1, tuple) else True
+        assert o1 in ours.observation_space
     if name != "corridor-static-small":
         assert ends >= n  # the autoreset path was exercised
 
