@@ -1,6 +1,8 @@
 """Seeds, and the vector env: same seed, same trajectory; make_vec's env i equals a single
 env with the same seeds; next-step autoreset as gymnasium defines it."""
 
+import time
+
 import gymnasium
 import numpy as np
 import pytest
@@ -198,3 +200,40 @@ def test_gymnasium_make_vec_uses_the_rust_vector_env():
     assert isinstance(v.unwrapped, kestrel_gym.KestrelVecEnv)
     obs, _ = v.reset(seed=0)
     assert obs.shape == (3, 4)
+
+
+def test_vector_step_releases_the_gil():
+    """While one thread is inside a long Rust step (64 envs with a 150 x 150 depth camera),
+    another thread keeps running Python code: the step holds no GIL."""
+    import sys
+    import threading
+
+    v = kestrel_gym.make_vec("corridor-static", 64)
+    v.reset(seed=0)
+    actions = np.full(64, 5, dtype=np.int64)  # hover: no episode ends in three steps
+    durations = []
+    started = threading.Event()
+
+    def stepper():
+        started.wait()
+        for _ in range(3):
+            t = time.perf_counter()
+            v.step(actions)
+            durations.append(time.perf_counter() - t)
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(0.001)
+    try:
+        thread = threading.Thread(target=stepper)
+        thread.start()
+        stamps = []
+        started.set()
+        while thread.is_alive():
+            stamps.append(time.perf_counter())
+        thread.join()
+    finally:
+        sys.setswitchinterval(old)
+    gap = float(np.max(np.diff(stamps)))
+    # Were the GIL held for a whole step, this loop would stall for a whole step at least
+    # once; released, it waits only for the GIL switches between steps.
+    assert gap < 0.5 * min(durations), (gap, durations)
