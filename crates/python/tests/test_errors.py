@@ -163,3 +163,26 @@ def test_vector_env_bad_actions_move_no_env():
         c.step(np.array([[0.0], [np.nan]], dtype=np.float32))
     with pytest.raises(ValueError, match="expected 2 seeds"):
         c.reset(seed=[1, 2, 3])
+
+
+def test_a_refused_vector_step_draws_no_reset_seed():
+    """Env 0 is pending autoreset when env 1 gets a bad action: the refused step must not
+    consume env 0's reset seed, so what follows equals a vector env never given it."""
+    a, b = kestrel_gym.make_vec("cartpole", 2), kestrel_gym.make_vec("cartpole", 2)
+    for v in (a, b):
+        v.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        act = np.array([0, rng.integers(0, 2)])
+        _, _, te, tr, _ = a.step(act)
+        b.step(act)
+        if te[0] and not (te[1] or tr[1]):
+            break
+    assert a._env.autoreset == [True, False]
+    with pytest.raises(ValueError, match="env 1"):
+        a.step(np.array([0, 9]))
+    for _ in range(20):
+        oa, ra, *_ = a.step(np.array([1, 1]))
+        ob, rb, *_ = b.step(np.array([1, 1]))
+        np.testing.assert_array_equal(oa, ob)
+        np.testing.assert_array_equal(ra, rb)

@@ -329,8 +329,21 @@ class KestrelVecEnv(gymnasium.vector.VectorEnv):
         """Steps every copy (see the class docstring for autoreset). ``actions``: shape
         ``(num_envs,)`` integers, or ``(num_envs, *action_shape)`` floats. Returns
         ``(obs, rewards, terminated, truncated, infos)``, batched."""
-        pending = self._env.autoreset
-        reset_seeds = [self._draw(i) if p else None for i, p in enumerate(pending)]
+        pending = [i for i, p in enumerate(self._env.autoreset) if p]
+        # The seeds of this step's autoresets are drawn now; a refused step puts the
+        # generators back, so that it changes nothing.
+        saved = {i: self._generator(i).bit_generator.state for i in pending}
+        reset_seeds = [None] * self.num_envs
+        for i in pending:
+            reset_seeds[i] = self._draw(i)
+        try:
+            return self._step(actions, reset_seeds)
+        except Exception:
+            for i, state in saved.items():
+                self._generators[i].bit_generator.state = state
+            raise
+
+    def _step(self, actions, reset_seeds):
         if self._discrete:
             try:
                 a = np.asarray(actions)
