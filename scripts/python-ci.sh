@@ -2,7 +2,8 @@
 # The Python bindings' test suite (crates/python, package kestrel-gym): builds and installs
 # the package into a venv with pip (maturin from PyPI), installs gymnasium, numpy and
 # pytest, and runs the pytest suite, which checks every registered env with gymnasium's
-# env checker and the classic envs against gymnasium's own.
+# env checker and the classic envs against gymnasium's own; then the Rust core's own tests
+# (`cargo test` in crates/python, outside the workspace, needs no Python).
 #
 #   scripts/python-ci.sh            # venv in target/pyvenv (kept: warm runs reuse it)
 #
@@ -45,4 +46,7 @@ echo "python-ci: installed in $(( $(date +%s) - start )) s"
 # The CLI-registry test compares with `kestrel list` when a release build is at hand.
 cd "$root/crates/python"
 nice -n 15 "$venv/bin/python" -m pytest -q -p no:cacheprovider tests
+# The Rust core's own tests (no Python needed), reusing the dependencies the wheel built.
+echo "python-ci: cargo test of the Rust core"
+nice -n 15 cargo test --release --quiet
 echo "python-ci: done in $(( $(date +%s) - start )) s"
