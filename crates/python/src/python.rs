@@ -180,6 +180,12 @@ impl PyEnv {
         self.discrete
     }
 
+    /// Simulated seconds per step for the corridor envs (`None` for the others).
+    #[getter]
+    fn agent_dt(&self) -> PyResult<Option<f64>> {
+        Ok(registry::agent_dt(lock(&self.core)?.name()))
+    }
+
     /// The observation space, as nested tuples (see `kestrel_gym._space`).
     #[getter]
     fn observation_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {

@@ -164,6 +164,14 @@ pub fn build(name: &str) -> Result<Inner, EnvError> {
     )))
 }
 
+/// Seconds of simulated time per agent step of the corridor envs (their depth frames are
+/// rendered at `1 / agent_dt` frames per second), or `None` for the other envs.
+pub fn agent_dt(name: &str) -> Option<f64> {
+    kestrel_corridor::corridor_config(name)
+        .map(|c| c.agent_dt)
+        .or_else(|| kestrel_corridor::dynamic_config(name).map(|c| c.base.agent_dt))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -196,6 +204,16 @@ mod tests {
             assert!(names.contains(name), "{name} is not registered");
         }
         assert_eq!(names.len(), 3 + 11 + 7 + 5 + 16);
+    }
+
+    #[test]
+    fn corridor_envs_have_an_agent_step_duration() {
+        // docs/papers.md §3: one action every 0.5 s.
+        for name in ["corridor-static", "corridor-dynamic-shuffled-small"] {
+            assert_eq!(agent_dt(name), Some(0.5), "{name}");
+        }
+        assert_eq!(agent_dt("pendulum"), None);
+        assert_eq!(agent_dt("tracking"), None);
     }
 
     #[test]

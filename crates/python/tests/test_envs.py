@@ -149,6 +149,8 @@ def test_render_is_the_newest_depth_frame():
     np.testing.assert_array_equal(frame[:, :, 0], frame[:, :, 2])
     # A corridor view has both near obstacles and the far range in it.
     assert frame.min() < 128 < frame.max()
+    # One frame per 0.5 s agent step.
+    assert env.unwrapped.metadata["render_fps"] == 2.0
 
 
 def test_render_without_a_renderer_returns_none():

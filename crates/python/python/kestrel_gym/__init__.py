@@ -186,9 +186,11 @@ class KestrelEnv(gymnasium.Env):
                 f"render_mode {render_mode!r} is not supported; use None or 'rgb_array'"
             )
         self.render_mode = render_mode
+        dt = self._env.agent_dt
         self.metadata = {
             "render_modes": ["rgb_array"] if self._image is not None else [],
-            "render_fps": 30,
+            # one frame per agent step (corridor: 0.5 s of simulated time)
+            "render_fps": 1.0 / dt if dt else 30,
         }
         if render_mode is not None and self._image is None:
             gymnasium.logger.warn(
