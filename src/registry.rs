@@ -260,7 +260,7 @@ pub fn envs() -> Vec<EnvEntry> {
             make: quad_target,
         },
     ];
-    let corridor: [(&'static str, &'static str, bool); 12] = [
+    let corridor: [(&'static str, &'static str, bool); 16] = [
         (
             "corridor-static",
             "thesis corridor, 4 lattice levels, 150x150 depth + state, 6 actions",
@@ -282,6 +282,16 @@ pub fn envs() -> Vec<EnvEntry> {
             true,
         ),
         (
+            "corridor-static-truncated",
+            "corridor-static with the time limit as a truncation, bootstrapped (ours)",
+            true,
+        ),
+        (
+            "corridor-static-continuous-truncated",
+            "corridor-static-continuous with the time limit as a truncation (ours)",
+            false,
+        ),
+        (
             "corridor-static-small",
             "reduced thesis corridor (--quick): 2 levels in 20 m, 40x40 depth, 6 actions",
             true,
@@ -289,6 +299,16 @@ pub fn envs() -> Vec<EnvEntry> {
         (
             "corridor-static-continuous-small",
             "reduced thesis corridor (--quick), velocity in [-1, 1]^3",
+            false,
+        ),
+        (
+            "corridor-static-truncated-small",
+            "corridor-static-small with the time limit as a truncation (ours)",
+            true,
+        ),
+        (
+            "corridor-static-continuous-truncated-small",
+            "corridor-static-continuous-small with the time limit as a truncation (ours)",
             false,
         ),
         (

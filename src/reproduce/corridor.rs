@@ -83,13 +83,21 @@ pub const FULL_STEPS: u64 = 50_000;
 pub const QUICK_STEPS: u64 = 10_000;
 
 /// The env `--quick` trains and evaluates a cell on, for each full-size env of this paper.
-pub const QUICK_ENVS: [(&str, &str); 3] = [
+pub const QUICK_ENVS: [(&str, &str); 5] = [
     ("corridor-static", "corridor-static-small"),
     (
         "corridor-static-continuous",
         "corridor-static-continuous-small",
     ),
     ("corridor-dynamic", "corridor-dynamic-small"),
+    (
+        "corridor-static-truncated",
+        "corridor-static-truncated-small",
+    ),
+    (
+        "corridor-static-continuous-truncated",
+        "corridor-static-continuous-truncated-small",
+    ),
 ];
 
 /// The env `--quick` uses in place of `env` (`None`: the same env).
@@ -240,6 +248,24 @@ pub fn paper() -> Paper {
         cell("dynamic-ddqn", "DDQN, dynamic", "corridor-dynamic", "ddqn"),
         cell("dynamic-dqn", "DQN, dynamic", "corridor-dynamic", "dqn"),
         cell(
+            "trunc-dqn",
+            "DQN, static, time limit as truncation (ours)",
+            "corridor-static-truncated",
+            "dqn",
+        ),
+        cell(
+            "trunc-ddqn",
+            "DDQN, static, time limit as truncation (ours)",
+            "corridor-static-truncated",
+            "ddqn",
+        ),
+        cell(
+            "trunc-ppo",
+            "PPO, static, time limit as truncation (ours)",
+            "corridor-static-continuous-truncated",
+            "ppo",
+        ),
+        cell(
             "random",
             "random actions, static (ours)",
             "corridor-static",
@@ -380,6 +406,27 @@ fn claims() -> Vec<Claim> {
             "TRPO, static",
             "",
             [0.91, 0.86, 0.77, 0.71]
+        ),
+        row!(
+            "trunc-ddqn",
+            "Table 5.1",
+            "DDQN, static",
+            "",
+            [0.97, 0.94, 0.93, 0.93]
+        ),
+        row!(
+            "trunc-dqn",
+            "Table 5.1",
+            "DQN, static",
+            "",
+            [0.95, 0.93, 0.91, 0.86]
+        ),
+        row!(
+            "trunc-ppo",
+            "Table 5.2",
+            "PPO, static",
+            "",
+            [0.97, 0.92, 0.89, 0.79]
         ),
         row!(
             "dynamic-ddqn",
@@ -987,7 +1034,10 @@ mod tests {
     #[test]
     fn claims_envs_and_budgets() {
         let p = paper();
-        assert_eq!(p.claims.len(), 8 * 4 + 6 * 2);
+        // 11 rows of four level claims (4 static cells, the 3 truncated ones beside the same
+        // thesis rows, 2 dynamic cells × 2 layouts) and a training time and step count for
+        // each of the thesis's 6 cells.
+        assert_eq!(p.claims.len(), 11 * 4 + 6 * 2);
         let names: Vec<&str> = crate::registry::envs().iter().map(|e| e.name).collect();
         for c in &p.cells {
             let q = quick_env(&c.env).unwrap();

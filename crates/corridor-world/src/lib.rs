@@ -70,32 +70,42 @@ pub use pursuit::{EpisodeStats, Pursuit, PursuitGains, TrackingSummary, run_epis
 pub use tracking::{Detector, DetectorStats, Tracking, TrackingContinuous};
 
 /// Names of the envs this crate provides with discrete actions (for a CLI registry).
-pub const DISCRETE_ENV_NAMES: [&str; 7] = [
+pub const DISCRETE_ENV_NAMES: [&str; 9] = [
     "corridor-static",
     "corridor-dynamic",
     "corridor-dynamic-shuffled",
+    "corridor-static-truncated",
     "corridor-static-small",
+    "corridor-static-truncated-small",
     "corridor-dynamic-small",
     "corridor-dynamic-shuffled-small",
     "tracking",
 ];
 
 /// Names of the envs this crate provides with continuous actions (for a CLI registry).
-pub const CONTINUOUS_ENV_NAMES: [&str; 5] = [
+pub const CONTINUOUS_ENV_NAMES: [&str; 7] = [
     "corridor-static-continuous",
     "corridor-static-continuous-small",
+    "corridor-static-continuous-truncated",
+    "corridor-static-continuous-truncated-small",
     "channel",
     "channel-progress",
     "tracking-continuous",
 ];
 
 /// The config of the static corridor called `name` (`corridor-static`,
-/// `corridor-static-continuous` and their `-small` variants), or `None`.
+/// `corridor-static-continuous`, their `-truncated` variants, which end a flight at the
+/// time limit with [`TimeLimitRule::Truncate`], and the `-small` variants of all four), or
+/// `None`.
 pub fn corridor_config(name: &str) -> Option<CorridorConfig> {
-    match name {
-        "corridor-static" | "corridor-static-continuous" => Some(CorridorConfig::default()),
-        "corridor-static-small" | "corridor-static-continuous-small" => {
-            Some(CorridorConfig::small())
+    let (base, rule) = match name.strip_suffix("-small") {
+        Some(b) => (b, CorridorConfig::small()),
+        None => (name, CorridorConfig::default()),
+    };
+    match base {
+        "corridor-static" | "corridor-static-continuous" => Some(rule),
+        "corridor-static-truncated" | "corridor-static-continuous-truncated" => {
+            Some(rule.with_time_limit(TimeLimitRule::Truncate))
         }
         _ => None,
     }
@@ -148,12 +158,13 @@ pub fn make_channel(name: &str) -> Option<Channel> {
 /// The continuous-action env called `name` with its paper config, boxed.
 pub fn make_continuous_env(name: &str) -> Option<kestrel_core::DynContinuousEnv> {
     match name {
-        "corridor-static-continuous" | "corridor-static-continuous-small" => corridor_config(name)
-            .map(|cfg| {
-                Box::new(
-                    CorridorStaticContinuous::new(cfg).expect("the registered configs are valid"),
-                ) as _
-            }),
+        "corridor-static-continuous"
+        | "corridor-static-continuous-small"
+        | "corridor-static-continuous-truncated"
+        | "corridor-static-continuous-truncated-small" => corridor_config(name).map(|cfg| {
+            Box::new(CorridorStaticContinuous::new(cfg).expect("the registered configs are valid"))
+                as _
+        }),
         "channel" | "channel-progress" => make_channel(name).map(|c| Box::new(c) as _),
         "tracking-continuous" => Some(Box::new(TrackingContinuous::paper())),
         _ => None,
@@ -198,6 +209,19 @@ mod tests {
         assert_eq!(env.reset(Some(3)).unwrap().0.len(), 40 * 40 + 9);
         assert!(make_discrete_env("corridor-static-continuous-small").is_none());
         assert!(make_discrete_env("nope").is_none());
+        // The `-truncated` names differ from their base only in the time-limit rule.
+        for name in DISCRETE_ENV_NAMES.iter().chain(&CONTINUOUS_ENV_NAMES) {
+            if let Some(c) = corridor_config(name) {
+                let want = if name.contains("-truncated") {
+                    TimeLimitRule::Truncate
+                } else {
+                    TimeLimitRule::Terminal
+                };
+                assert_eq!(c.time_limit, want, "{name}");
+                let base = corridor_config(&name.replace("-truncated", "")).unwrap();
+                assert_eq!(c, base.with_time_limit(want), "{name}");
+            }
+        }
         let s = CorridorConfig::small();
         assert_eq!((s.corridor.levels, s.max_steps), (2, 120));
         assert!(s.validate().is_ok() && CorridorConfig::tiny().validate().is_ok());

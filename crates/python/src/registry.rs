@@ -90,12 +90,28 @@ pub fn entries() -> Vec<(&'static str, &'static str)> {
             "dynamic corridor, test layout with shuffled levels",
         ),
         (
+            "corridor-static-truncated",
+            "corridor-static with the time limit as a truncation, bootstrapped (ours)",
+        ),
+        (
+            "corridor-static-continuous-truncated",
+            "corridor-static-continuous with the time limit as a truncation (ours)",
+        ),
+        (
             "corridor-static-small",
             "reduced thesis corridor (--quick): 2 levels in 20 m, 40x40 depth, 6 actions",
         ),
         (
             "corridor-static-continuous-small",
             "reduced thesis corridor (--quick), velocity in [-1, 1]^3",
+        ),
+        (
+            "corridor-static-truncated-small",
+            "corridor-static-small with the time limit as a truncation (ours)",
+        ),
+        (
+            "corridor-static-continuous-truncated-small",
+            "corridor-static-continuous-small with the time limit as a truncation (ours)",
         ),
         (
             "corridor-dynamic-small",
@@ -203,7 +219,7 @@ mod tests {
         for name in crate_names {
             assert!(names.contains(name), "{name} is not registered");
         }
-        assert_eq!(names.len(), 3 + 11 + 7 + 5 + 16);
+        assert_eq!(names.len(), 3 + 11 + 9 + 7 + 16);
     }
 
     #[test]

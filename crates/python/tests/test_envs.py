@@ -15,7 +15,7 @@ from conftest import ALL_NAMES, REPO_ROOT
 
 def test_registry_has_every_env():
     names = kestrel_gym.env_names()
-    assert len(names) == 42 == len(set(names))
+    assert len(names) == 46 == len(set(names))
     descriptions = kestrel_gym.env_descriptions()
     assert set(descriptions) == set(names)
     for name in names:
