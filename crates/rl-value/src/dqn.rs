@@ -153,11 +153,12 @@ pub struct DqnConfig {
     /// Global gradient-norm clip (ours: 10, as SB3; `None`: no clip).
     pub max_grad_norm: Option<f32>,
     /// Every env reward is multiplied by this before it is stored and learned from (ours: 1,
-    /// no scaling). The Q-values are then in these units; the greedy policy would not change
-    /// under an exact scale of every return, but learning does: the Huber loss is quadratic
-    /// only within δ of the target, and Adam moves each weight by about `lr` a step, so a
-    /// Q-network fitted to returns of ±100 at lr 1e-4 stays near 0 (docs/results/corridor.md,
-    /// "The values the corridor's Q-networks learn").
+    /// no scaling). The Q-values are then in these units. An exact scale of every return
+    /// would not change the greedy policy, but it changes learning: the Huber loss is
+    /// quadratic only within δ of the target, and Adam moves each weight by about `lr` a
+    /// step. On the corridor (returns of ±100, lr 1e-4) the preset's values stay near 0, and
+    /// × 0.01 lets them grow into an overestimate that stalls more runs
+    /// (docs/results/corridor.md §3.1d).
     #[serde(default = "one")]
     pub reward_scale: f32,
     /// ε-greedy schedule (paper: 1.0 → 0.1 over the first 1M frames; ours: over 10% of
