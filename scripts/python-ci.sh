@@ -38,15 +38,15 @@ export CARGO_BUILD_JOBS="${CARGO_BUILD_JOBS:-2}"
 export PIP_DISABLE_PIP_VERSION_CHECK=1
 
 echo "python-ci: installing gymnasium, numpy, pytest and kestrel-gym into $venv"
-nice -n 15 "$venv/bin/python" -m pip install --quiet gymnasium numpy pytest
+"$venv/bin/python" -m pip install --quiet gymnasium numpy pytest
 # --force-reinstall of our package only: the version does not change between commits.
-nice -n 15 "$venv/bin/python" -m pip install --quiet --force-reinstall --no-deps "$root/crates/python"
+"$venv/bin/python" -m pip install --quiet --force-reinstall --no-deps "$root/crates/python"
 echo "python-ci: installed in $(( $(date +%s) - start )) s"
 
 # The CLI-registry test compares with `kestrel list` when a release build is at hand.
 cd "$root/crates/python"
-nice -n 15 "$venv/bin/python" -m pytest -q -p no:cacheprovider tests
+"$venv/bin/python" -m pytest -q -p no:cacheprovider tests
 # The Rust core's own tests (no Python needed), reusing the dependencies the wheel built.
 echo "python-ci: cargo test of the Rust core"
-nice -n 15 cargo test --release --quiet
+cargo test --release --quiet
 echo "python-ci: done in $(( $(date +%s) - start )) s"
