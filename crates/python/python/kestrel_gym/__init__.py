@@ -31,6 +31,7 @@ __all__ = [
     "make",
     "make_vec",
     "FLAG_KEYS",
+    "DICT_KEYS",
 ]
 
 #: The gymnasium namespace the envs are registered under (``kestrel/<name>``).
@@ -120,6 +121,31 @@ def _image_part(space: spaces.Space) -> Optional[int]:
     return None
 
 
+#: The keys of the Dict observation of the image + vector envs with ``obs_dict=True``:
+#: ``"depth"`` the depth image ``[c, h, w]``, ``"state"`` the vector.
+DICT_KEYS = ("depth", "state")
+
+
+def _dict_keys(space: spaces.Space, name: str) -> tuple:
+    """The Dict key of each part of an image + vector Tuple observation space, in the
+    Tuple's order; ``ValueError`` for any other space."""
+    if isinstance(space, spaces.Tuple) and len(space.spaces) == 2:
+        image = _image_part(space)
+        other = 1 - image if image is not None else None
+        if other is not None:
+            p = space.spaces[other]
+            if isinstance(p, spaces.Box) and len(p.shape) == 1:
+                return ("depth", "state") if image == 0 else ("state", "depth")
+    raise ValueError(
+        f"obs_dict=True applies to the image + vector envs (the corridors); kestrel/{name} "
+        f"has the observation space {space}"
+    )
+
+
+def _dict_space(space: spaces.Tuple, keys: tuple) -> spaces.Dict:
+    return spaces.Dict({k: p for k, p in zip(keys, space.spaces)})
+
+
 def _check_seed(seed) -> Optional[int]:
     if seed is None:
         return None
@@ -166,20 +192,26 @@ class KestrelEnv(gymnasium.Env):
 
     ``name`` is a registry name (``kestrel_gym.env_names()``). Spaces are the Rust env's,
     exactly: ``Box`` (float32, same bounds and shape), ``Discrete``, or for the corridor
-    envs ``Tuple((Box [c, h, w] depth image, Box vector))``. ``render_mode="rgb_array"``
+    envs ``Tuple((Box [c, h, w] depth image, Box vector))``, or with ``obs_dict=True``
+    ``Dict({"depth": Box [c, h, w], "state": Box vector})`` (the same arrays, for libraries
+    such as Stable-Baselines3 that take Dict but not Tuple observations; ``ValueError`` for
+    the envs without an image). ``render_mode="rgb_array"``
     renders the newest depth frame as an ``(h, w, 3)`` uint8 image for the envs with a
     depth image, and returns ``None`` for the others (they have no renderer).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
-    def __init__(self, name: str, render_mode: Optional[str] = None):
+    def __init__(self, name: str, render_mode: Optional[str] = None, obs_dict: bool = False):
         self._env = _RustEnv(name)
         self.name = name
-        self.observation_space = _space(self._env.observation_space)
+        space = _space(self._env.observation_space)
+        self._tuple_space = space
+        self._layout = _layout(space)
+        self._image = _image_part(space)
+        self._keys = _dict_keys(space, name) if obs_dict else None
+        self.observation_space = _dict_space(space, self._keys) if obs_dict else space
         self.action_space = _space(self._env.action_space)
-        self._layout = _layout(self.observation_space)
-        self._image = _image_part(self.observation_space)
         self._discrete = self._env.discrete
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -206,9 +238,15 @@ class KestrelEnv(gymnasium.Env):
         super().reset(seed=seed)
         rust_seed = seed if seed is not None else int(self.np_random.integers(0, _SEED_HIGH))
         flat, info = self._env.reset(rust_seed)
-        obs = _unflatten(flat, self.observation_space, self._layout)
+        obs = self._obs(flat)
         self._last_obs = obs
         return obs, info
+
+    def _obs(self, flat: np.ndarray):
+        obs = _unflatten(flat, self._tuple_space, self._layout)
+        if self._keys is not None:
+            return dict(zip(self._keys, obs))
+        return obs
 
     def step(self, action):
         """Applies ``action``; returns ``(obs, reward, terminated, truncated, info)``.
@@ -219,7 +257,7 @@ class KestrelEnv(gymnasium.Env):
         else:
             a = _box_action(action, self.action_space.shape)
         flat, reward, terminated, truncated, info = self._env.step(a)
-        obs = _unflatten(flat, self.observation_space, self._layout)
+        obs = self._obs(flat)
         self._last_obs = obs
         return obs, reward, terminated, truncated, info
 
@@ -229,9 +267,8 @@ class KestrelEnv(gymnasium.Env):
         a depth image, or when ``render_mode`` is ``None`` or before the first reset."""
         if self.render_mode != "rgb_array" or self._image is None or self._last_obs is None:
             return None
-        return depth_to_rgb(
-            self._last_obs[self._image], self.observation_space.spaces[self._image]
-        )
+        key = self._image if self._keys is None else self._keys[self._image]
+        return depth_to_rgb(self._last_obs[key], self._tuple_space.spaces[self._image])
 
     def get_state(self) -> np.ndarray:
         """The physical state of a classic-control env (pendulum ``[theta, theta_dot]``,
@@ -263,12 +300,21 @@ class KestrelVecEnv(gymnasium.vector.VectorEnv):
     episode resets that copy and returns its first observation, reward 0 and both flags
     ``False`` (its action is ignored). Copy ``i`` behaves exactly like a ``KestrelEnv``
     reset with the same seed and reset with ``seed=None`` after each episode.
-    Observations, rewards and flags are NumPy arrays, one allocation per batch.
+    Observations, rewards and flags are NumPy arrays, one allocation per batch. With
+    ``obs_dict=True`` the image + vector envs' observations are ``Dict({"depth": ...,
+    "state": ...})`` batches (views into the same batch array), as ``KestrelEnv``'s.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": None}
 
-    def __init__(self, name: str, num_envs: int, parallel: bool = False, **kwargs):
+    def __init__(
+        self,
+        name: str,
+        num_envs: int,
+        parallel: bool = False,
+        obs_dict: bool = False,
+        **kwargs,
+    ):
         if kwargs.get("render_mode") is not None:
             raise ValueError("KestrelVecEnv does not render")
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
@@ -277,11 +323,14 @@ class KestrelVecEnv(gymnasium.vector.VectorEnv):
         self.name = name
         self.num_envs = int(num_envs)
         self.render_mode = None
-        self.single_observation_space = _space(self._env.observation_space)
+        space = _space(self._env.observation_space)
+        self._tuple_space = space
+        self._keys = _dict_keys(space, name) if obs_dict else None
+        self.single_observation_space = _dict_space(space, self._keys) if obs_dict else space
         self.single_action_space = _space(self._env.action_space)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._layout = _layout(self.single_observation_space)
+        self._layout = _layout(space)
         self._discrete = self._env.discrete
         mode = getattr(gymnasium.vector, "AutoresetMode", None)
         self.metadata = {
@@ -325,7 +374,13 @@ class KestrelVecEnv(gymnasium.vector.VectorEnv):
             else:
                 rust_seeds.append(self._draw(i))
         flat, infos = self._env.reset(rust_seeds)
-        return _unflatten_batch(flat, self.single_observation_space, self._layout), infos
+        return self._obs(flat), infos
+
+    def _obs(self, flat: np.ndarray):
+        obs = _unflatten_batch(flat, self._tuple_space, self._layout)
+        if self._keys is not None:
+            return dict(zip(self._keys, obs))
+        return obs
 
     def step(self, actions):
         """Steps every copy (see the class docstring for autoreset). ``actions``: shape
@@ -366,8 +421,7 @@ class KestrelVecEnv(gymnasium.vector.VectorEnv):
                 raise ValueError(f"actions have shape {a.shape}, expected {shape}")
             a = np.ascontiguousarray(a.reshape(self.num_envs, -1))
         flat, rewards, terminated, truncated, infos = self._env.step(a, reset_seeds)
-        obs = _unflatten_batch(flat, self.single_observation_space, self._layout)
-        return obs, rewards, terminated, truncated, infos
+        return self._obs(flat), rewards, terminated, truncated, infos
 
     def close_extras(self, **kwargs):
         """Nothing to release: the Rust envs are freed with the object."""
@@ -376,14 +430,19 @@ class KestrelVecEnv(gymnasium.vector.VectorEnv):
 def make(name: str, **kwargs) -> gymnasium.Env:
     """``gymnasium.make("kestrel/<name>", **kwargs)``: one env, with gymnasium's usual
     wrappers (order enforcing, passive env checker). ``env.unwrapped`` is the
-    ``KestrelEnv``."""
+    ``KestrelEnv``. ``obs_dict=True`` gives the image + vector envs Dict observations
+    ``{"depth": image, "state": vector}`` instead of the Tuple (for Stable-Baselines3)."""
     return gymnasium.make(f"{NAMESPACE}/{name}", **kwargs)
 
 
-def make_vec(name: str, n: int, parallel: bool = False) -> KestrelVecEnv:
+def make_vec(
+    name: str, n: int, parallel: bool = False, obs_dict: bool = False
+) -> KestrelVecEnv:
     """``n`` copies of the env ``name`` as one vector env, stepped in Rust with the GIL
-    released (on a thread pool if ``parallel``), with next-step autoreset."""
-    return KestrelVecEnv(name, n, parallel=parallel)
+    released (on a thread pool if ``parallel``), with next-step autoreset.
+    ``obs_dict=True``: Dict observations ``{"depth", "state"}`` for the image + vector
+    envs, as ``make(name, obs_dict=True)``."""
+    return KestrelVecEnv(name, n, parallel=parallel, obs_dict=obs_dict)
 
 
 def _register() -> None:
