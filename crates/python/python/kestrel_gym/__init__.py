@@ -32,6 +32,8 @@ __all__ = [
     "make_vec",
     "FLAG_KEYS",
     "DICT_KEYS",
+    "TorchPolicy",
+    "torch_policy",
 ]
 
 #: The gymnasium namespace the envs are registered under (``kestrel/<name>``).
@@ -443,6 +445,25 @@ def make_vec(
     ``obs_dict=True``: Dict observations ``{"depth", "state"}`` for the image + vector
     envs, as ``make(name, obs_dict=True)``."""
     return KestrelVecEnv(name, n, parallel=parallel, obs_dict=obs_dict)
+
+
+def torch_policy(run_dir, best: bool = False):
+    """The greedy policy of a ``kestrel train --run-dir`` run as a ``torch.nn.Sequential``
+    (``.net``) with ``.act(obs)``, the env action exactly as ``kestrel eval`` takes it:
+    DQN / DDQN (MLP Q-network, argmax), DDPG / TD3 / I-TD3 / ETGL-DDPG (tanh actor) and
+    SAC (tanh of the mean), scaled to the action bounds. Needs torch and safetensors; see
+    ``kestrel_gym._torchpolicy``."""
+    from ._torchpolicy import torch_policy as load
+
+    return load(run_dir, best=best)
+
+
+def __getattr__(name: str):
+    if name == "TorchPolicy":
+        from ._torchpolicy import TorchPolicy
+
+        return TorchPolicy
+    raise AttributeError(f"module 'kestrel_gym' has no attribute {name!r}")
 
 
 def _register() -> None:
