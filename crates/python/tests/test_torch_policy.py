@@ -74,6 +74,12 @@ CASES = {
     "td3": ("pendulum", "td3", 2500, None, 3),
     "sac": ("pendulum", "sac", 2500, None, 3),
     "ddpg": ("mountain-car-continuous", "ddpg", 1500, None, 2),
+    # the corridor's multi-input CNN Q-network, 300 gradient steps (learning from step 100,
+    # lr 1e-3): episodes of different lengths, one of them reaching the goal
+    "dqn-corridor": (
+        "corridor-static-small", "dqn", 400,
+        lambda c: c.replace("learning_starts = 1000", "learning_starts = 100")
+        .replace("lr = 0.0001", "lr = 0.001"), 4),
 }
 
 
@@ -88,13 +94,18 @@ def trained(request, tmp_path_factory):
 def test_torch_policy_flies_the_rust_policys_episodes(trained):
     case, run, episodes = trained
     policy = kestrel_gym.torch_policy(run)
-    assert isinstance(policy.net, torch.nn.Sequential)
+    if policy.image is None:
+        assert isinstance(policy.net, torch.nn.Sequential)
+    else:
+        assert policy.image == (1, 40, 40)
+        for part in (policy.net.cnn, policy.net.vector, policy.net.head):
+            assert isinstance(part, torch.nn.Sequential)
     assert policy.env == CASES[case][0] and policy.algo == CASES[case][1]
-    last = [m for m in policy.net if isinstance(m, torch.nn.Linear)][-1]
+    last = [m for m in policy.net.modules() if isinstance(m, torch.nn.Linear)][-1]
     if case == "ddqn-dueling":  # [V | A] then the aggregation
         assert last.out_features == 3 and type(policy.net[-1]).__name__ == "DuelingAggregate"
     elif policy.kind == "q":
-        assert last.out_features == 2
+        assert last.out_features == policy.n_actions == (6 if policy.image else 2)
     rust = _rust_episodes(run, episodes)
     ours = _python_episodes(policy, [s for s, _, _ in rust])
     assert [s for s, _, _ in rust] == [EVAL_SEED + k for k in range(episodes)]
@@ -108,7 +119,7 @@ def test_the_episodes_depend_on_the_weights(trained):
     episodes differ."""
     case, run, episodes = trained
     policy = kestrel_gym.torch_policy(run)
-    last = [m for m in policy.net if isinstance(m, torch.nn.Linear)][-1]
+    last = [m for m in policy.net.modules() if isinstance(m, torch.nn.Linear)][-1]
     with torch.no_grad():
         last.weight.mul_(-1.0)
         last.bias.mul_(-1.0)
@@ -151,12 +162,27 @@ def test_not_a_run_dir_is_a_value_error(tmp_path):
         kestrel_gym.torch_policy(tmp_path)
 
 
+@pytest.mark.parametrize("trained", ["dqn-corridor"], indirect=True)
+def test_corridor_policy_takes_tuple_dict_and_flat_obs(trained):
+    _, run, _ = trained
+    policy = kestrel_gym.torch_policy(run)
+    (depth, state), _ = kestrel_gym.make(policy.env).reset(seed=5)
+    q = policy.q_values((depth, state))
+    assert q.shape == (6,)
+    np.testing.assert_array_equal(policy.q_values({"depth": depth, "state": state}), q)
+    np.testing.assert_array_equal(policy.q_values(np.concatenate([depth.ravel(), state])), q)
+    with pytest.raises(ValueError, match="missing"):
+        policy.act({"depth": depth})
+    with pytest.raises(ValueError, match="2 parts"):
+        policy.act((depth,))
+
+
 @needs_cli
-def test_cnn_q_network_is_refused(tmp_path):
+def test_ppo_run_is_refused(tmp_path):
     run = tmp_path / "run"
-    _kestrel("train", "--env", "corridor-static-small", "--algo", "dqn", "--steps", "60",
-             "--eval-every", "60", "--eval-episodes", "1", "--run-dir", str(run))
-    with pytest.raises(ValueError, match="image \\+ vector observation"):
+    _kestrel("train", "--env", "cartpole", "--algo", "ppo", "--steps", "256",
+             "--eval-every", "256", "--eval-episodes", "1", "--run-dir", str(run))
+    with pytest.raises(ValueError, match="is a ppo run"):
         kestrel_gym.torch_policy(run)
 
 

@@ -450,8 +450,9 @@ def make_vec(
 def torch_policy(run_dir, best: bool = False):
     """The greedy policy of a ``kestrel train --run-dir`` run as a ``torch.nn.Sequential``
     (``.net``) with ``.act(obs)``, the env action exactly as ``kestrel eval`` takes it:
-    DQN / DDQN (MLP Q-network, argmax), DDPG / TD3 / I-TD3 / ETGL-DDPG (tanh actor) and
-    SAC (tanh of the mean), scaled to the action bounds. Needs torch and safetensors; see
+    DQN / DDQN (MLP Q-network, or the corridors' CNN + vector Q-network; argmax),
+    DDPG / TD3 / I-TD3 / ETGL-DDPG (tanh actor) and SAC (tanh of the mean), scaled to the
+    action bounds. Needs torch and safetensors; see
     ``kestrel_gym._torchpolicy``."""
     from ._torchpolicy import torch_policy as load
 

@@ -9,6 +9,9 @@ greedy policy (``kestrel eval``) does:
 * **DQN / DDQN** (MLP Q-network, ``q.`` tensors): ``Linear, ReLU, ..., Linear`` (and the
   dueling aggregation ``Q = V + A - mean A`` when the run's config has ``dueling``); the
   action is ``argmax_a Q(s, a)``, the first on ties.
+* **DQN / DDQN on the corridors** (image + vector observations): a ``MultiInputQ`` module
+  whose children are three ``torch.nn.Sequential``: ``cnn`` (the Nature CNN), ``vector``
+  (Linear + ReLU) and ``head`` (an MLP on their concatenation), then the same argmax.
 * **DDPG / TD3 / I-TD3 / ETGL-DDPG** (deterministic actor, ``actor`` tensors):
   ``Linear, ReLU, ..., Linear, Tanh``, a unit action ``u`` in ``[-1, 1]``.
 * **SAC** (``actor`` tensors, output ``[mean | log sigma]``): ``u = tanh(mean)``.
@@ -16,8 +19,7 @@ greedy policy (``kestrel eval``) does:
 The continuous unit action maps to the env's bounds as the Rust ``ActionScaler`` does:
 ``clip(low + (clip(u, -1, 1) + 1) / 2 * (high - low), low, high)`` in float32.
 
-Not supported (``ValueError``): the corridor's CNN Q-network (image + vector layout),
-SD3's two actors, and PPO / TRPO runs.
+Not supported (``ValueError``): SD3's two actors and PPO / TRPO runs.
 
 Needs ``torch`` and ``safetensors`` (``pip install torch safetensors``); ``kestrel_gym``
 itself imports without them.
@@ -98,6 +100,54 @@ class _Dueling:
         return cls.cls(n_actions)
 
 
+class _MultiInput:
+    """Built lazily (needs torch): the corridor's multi-input Q-network as a torch module
+    with three ``torch.nn.Sequential`` children ``cnn``, ``vector`` and ``head``."""
+
+    cls = None
+
+    @classmethod
+    def make(cls, torch, cnn, vector, head, image: tuple):
+        if cls.cls is None:
+
+            class MultiInputQ(torch.nn.Module):
+                """``(image [b, c, h, w], vector [b, d]) -> head(cat(cnn(image),
+                vector(vector)))``: the Nature CNN trunk, a Linear + ReLU vector branch,
+                and an MLP head on their concatenation (kestrel-nn's ``MultiInputNet``)."""
+
+                def __init__(self, cnn, vector, head, image):
+                    super().__init__()
+                    self.cnn, self.vector, self.head = cnn, vector, head
+                    self.image = tuple(image)
+
+                def forward(self, image, vector):
+                    return self.head(torch.cat([self.cnn(image), self.vector(vector)], dim=1))
+
+            cls.cls = MultiInputQ
+        return cls.cls(cnn, vector, head, image)
+
+
+def _nature_cnn(torch, state: dict):
+    """The Nature CNN trunk (Mnih et al. 2015) of kestrel-nn's ``Sequential::nature_cnn``:
+    convs 8x8 stride 4, 4x4 stride 2, 3x3 stride 1 (no padding), ReLUs, Flatten, Linear 256,
+    ReLU, with the weights of ``state`` (``0.``, ``2.``, ``4.``, ``7.``)."""
+    nn = torch.nn
+    want = {f"{i}.{p}" for i in (0, 2, 4, 7) for p in ("weight", "bias")}
+    if set(state) != want:
+        raise ValueError(f"not a Nature CNN state dict: {sorted(state)}")
+    convs = []
+    for i, stride in ((0, 4), (2, 2), (4, 1)):
+        out_c, in_c, kh, kw = state[f"{i}.weight"].shape
+        convs.append(nn.Conv2d(in_c, out_c, (kh, kw), stride=stride, padding=0))
+    out_f, in_f = state["7.weight"].shape
+    net = nn.Sequential(
+        convs[0], nn.ReLU(), convs[1], nn.ReLU(), convs[2], nn.ReLU(),
+        nn.Flatten(), nn.Linear(in_f, out_f), nn.ReLU(),
+    )
+    net.load_state_dict({k: v.to(torch.float32) for k, v in state.items()}, strict=True)
+    return net
+
+
 def sequential_from_state_dict(state: dict, output: Optional[str] = None):
     """A ``torch.nn.Sequential`` of ``Linear`` layers at the indices of ``state``'s
     ``<i>.weight`` / ``<i>.bias`` tensors with ``ReLU`` between them (the Rust MLPs put
@@ -144,12 +194,17 @@ class TorchPolicy:
     one observation to the env action as ``kestrel eval`` does (an ``int`` for DQN /
     DDQN, a float32 array in the action bounds for the actor-critics); ``algo``, ``env``
     (the run's registered env name), ``kind`` (``"q"``, ``"deterministic"``,
-    ``"tanh_gaussian"``), ``low`` / ``high`` (continuous action bounds) and ``obs_dim``.
+    ``"tanh_gaussian"``), ``low`` / ``high`` (continuous action bounds), ``obs_dim`` (the
+    flat observation's length) and ``image`` (``(c, h, w)`` for the corridors' multi-input
+    Q-network, else ``None``). For the corridors ``act`` takes the Tuple observation
+    ``(depth, state)``, the Dict of ``obs_dict=True``, or the flat concatenation.
     """
 
     def __init__(self, net, algo: str, env: str, kind: str, obs_dim: int,
-                 n_actions: Optional[int] = None, low=None, high=None):
+                 n_actions: Optional[int] = None, low=None, high=None,
+                 image: Optional[tuple] = None):
         self.net = net
+        self.image = None if image is None else tuple(int(v) for v in image)
         self.algo = algo
         self.env = env
         self.kind = kind
@@ -157,6 +212,24 @@ class TorchPolicy:
         self.n_actions = n_actions
         self.low = None if low is None else np.asarray(low, dtype=np.float32)
         self.high = None if high is None else np.asarray(high, dtype=np.float32)
+
+    def _inputs(self, obs) -> tuple:
+        """The network's input tensors for one observation."""
+        if self.image is None:
+            return (self._tensor(obs),)
+        if isinstance(obs, dict):
+            missing = {"depth", "state"} - set(obs)
+            if missing:
+                raise ValueError(f"a Dict observation needs the keys depth and state, "
+                                 f"missing {sorted(missing)}")
+            obs = (obs["depth"], obs["state"])
+        if isinstance(obs, (tuple, list)):
+            if len(obs) != 2:
+                raise ValueError(f"a Tuple observation has 2 parts (depth, state), got {len(obs)}")
+            obs = np.concatenate([np.asarray(p, dtype=np.float32).reshape(-1) for p in obs])
+        x = self._tensor(obs)
+        c, h, w = self.image
+        return (x[:, : c * h * w].reshape(1, c, h, w), x[:, c * h * w :])
 
     def _tensor(self, obs):
         torch = _import_torch()
@@ -173,7 +246,7 @@ class TorchPolicy:
             raise ValueError(f"a {self.algo} policy has no Q-values")
         torch = _import_torch()
         with torch.no_grad():
-            return self.net(self._tensor(obs)).numpy()[0]
+            return self.net(*self._inputs(obs)).numpy()[0]
 
     def unit_action(self, obs) -> np.ndarray:
         """The actor's action in ``[-1, 1]`` before scaling (actor-critic runs)."""
@@ -225,20 +298,41 @@ def torch_policy(run_dir: Union[str, os.PathLike], best: bool = False) -> TorchP
 
     if algo in _Q_ALGOS:
         layout = json.loads(meta["layout"])
-        if "Vector" not in layout:
-            raise ValueError(
-                f"{path}: the Q-network takes an image + vector observation ({layout}); "
-                "torch_policy rebuilds the MLP Q-networks only"
-            )
         config = json.loads(meta["config"])
         n_actions = int(meta["n_actions"])
-        net = sequential_from_state_dict(_strip(tensors, "q"))
-        if config.get("net", {}).get("dueling", False):
-            net.append(_Dueling.make(torch, n_actions))
-        obs_dim = int(layout["Vector"]["dim"])
-        if net[0].in_features != obs_dim:
-            raise ValueError(f"{path}: first layer takes {net[0].in_features}, layout {obs_dim}")
-        return TorchPolicy(net, algo, env, "q", obs_dim, n_actions=n_actions)
+        dueling = config.get("net", {}).get("dueling", False)
+        if "Vector" in layout:
+            net = sequential_from_state_dict(_strip(tensors, "q"))
+            if dueling:
+                net.append(_Dueling.make(torch, n_actions))
+            obs_dim = int(layout["Vector"]["dim"])
+            if net[0].in_features != obs_dim:
+                raise ValueError(
+                    f"{path}: first layer takes {net[0].in_features}, layout {obs_dim}"
+                )
+            return TorchPolicy(net, algo, env, "q", obs_dim, n_actions=n_actions)
+        if "ImageVector" not in layout:
+            raise ValueError(f"{path}: unknown observation layout {layout}")
+        image = tuple(int(v) for v in layout["ImageVector"]["image"])
+        vector_dim = int(layout["ImageVector"]["vector_dim"])
+        cnn = _nature_cnn(torch, _strip(tensors, "q.cnn"))
+        vec_state = _strip(tensors, "q.vector")
+        if set(vec_state) != {"0.weight", "0.bias"}:
+            raise ValueError(f"{path}: the vector branch is not one Linear: {sorted(vec_state)}")
+        vector = torch.nn.Sequential(
+            torch.nn.Linear(vec_state["0.weight"].shape[1], vec_state["0.weight"].shape[0]),
+            torch.nn.ReLU(),
+        )
+        vector.load_state_dict({k: v.to(torch.float32) for k, v in vec_state.items()})
+        head = sequential_from_state_dict(_strip(tensors, "q.head"))
+        if dueling:
+            head.append(_Dueling.make(torch, n_actions))
+        if vector[0].in_features != vector_dim:
+            raise ValueError(f"{path}: vector branch takes {vector[0].in_features}, "
+                             f"layout {vector_dim}")
+        net = _MultiInput.make(torch, cnn, vector, head, image).eval()
+        obs_dim = image[0] * image[1] * image[2] + vector_dim
+        return TorchPolicy(net, algo, env, "q", obs_dim, n_actions=n_actions, image=image)
 
     kind = meta.get("kestrel_ac.kind")
     if kind not in ("deterministic", "tanh_gaussian"):
