@@ -76,6 +76,13 @@ def test_obs_dict_on_an_env_without_image_is_a_value_error():
         kestrel_gym.make_vec("pendulum", 2, obs_dict=True)
 
 
+def test_obs_dict_must_be_a_bool():
+    with pytest.raises(ValueError, match="obs_dict must be True or False"):
+        kestrel_gym.make("corridor-static-small", obs_dict="yes")
+    with pytest.raises(ValueError, match="obs_dict must be True or False"):
+        kestrel_gym.make_vec("corridor-static-small", 2, obs_dict=1)
+
+
 def test_vec_dict_obs_equal_tuple_obs():
     a = kestrel_gym.make_vec("corridor-static-small", 3)
     b = kestrel_gym.make_vec("corridor-static-small", 3, obs_dict=True)

@@ -49,6 +49,20 @@ def test_ppo_multi_input_corridor_static():
     assert set(model.observation_space.spaces) == {"depth", "state"}
 
 
+@pytest.mark.parametrize(
+    "name, kwargs",
+    [("cartpole", {}), ("quad-target", {}), ("corridor-static-small", {"obs_dict": True})],
+)
+def test_sb3_check_env_passes(name, kwargs):
+    import warnings
+
+    from stable_baselines3.common.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # SB3's advice (e.g. unbounded Box), not errors
+        check_env(kestrel_gym.make(name, **kwargs).unwrapped, warn=True)
+
+
 def test_sb3_refuses_the_tuple_space():
     """Why obs_dict exists: SB3 does not take the default Tuple observations."""
     env = gymnasium.make("kestrel/corridor-static-small")

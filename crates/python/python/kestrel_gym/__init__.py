@@ -144,6 +144,12 @@ def _dict_keys(space: spaces.Space, name: str) -> tuple:
     )
 
 
+def _check_obs_dict(obs_dict) -> bool:
+    if not isinstance(obs_dict, (bool, np.bool_)):
+        raise ValueError(f"obs_dict must be True or False, got {obs_dict!r}")
+    return bool(obs_dict)
+
+
 def _dict_space(space: spaces.Tuple, keys: tuple) -> spaces.Dict:
     return spaces.Dict({k: p for k, p in zip(keys, space.spaces)})
 
@@ -211,7 +217,7 @@ class KestrelEnv(gymnasium.Env):
         self._tuple_space = space
         self._layout = _layout(space)
         self._image = _image_part(space)
-        self._keys = _dict_keys(space, name) if obs_dict else None
+        self._keys = _dict_keys(space, name) if _check_obs_dict(obs_dict) else None
         self.observation_space = _dict_space(space, self._keys) if obs_dict else space
         self.action_space = _space(self._env.action_space)
         self._discrete = self._env.discrete
@@ -327,7 +333,7 @@ class KestrelVecEnv(gymnasium.vector.VectorEnv):
         self.render_mode = None
         space = _space(self._env.observation_space)
         self._tuple_space = space
-        self._keys = _dict_keys(space, name) if obs_dict else None
+        self._keys = _dict_keys(space, name) if _check_obs_dict(obs_dict) else None
         self.single_observation_space = _dict_space(space, self._keys) if obs_dict else space
         self.single_action_space = _space(self._env.action_space)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
