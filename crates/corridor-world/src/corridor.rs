@@ -576,13 +576,13 @@ impl Core {
         }
         let rw = self.cfg.rewards;
         let goal = self.level >= self.cfg.corridor.levels;
+        let at_limit = self.steps >= self.cfg.max_steps;
         let (reward, terminated) = if out.collided {
             self.collided = true;
             (rw.collision, true)
         } else if goal {
             (rw.goal, true)
-        } else if self.steps >= self.cfg.max_steps && self.cfg.time_limit == TimeLimitRule::Terminal
-        {
+        } else if at_limit && self.cfg.time_limit == TimeLimitRule::Terminal {
             (rw.time_limit, true)
         } else {
             (
@@ -592,7 +592,7 @@ impl Core {
                 false,
             )
         };
-        let truncated = !terminated && self.steps >= self.cfg.max_steps;
+        let truncated = !terminated && at_limit;
         self.live = !terminated && !truncated;
         let obs = self.observe()?;
         self.prev_dist = per_axis(&self.state.position, &self.goal);

@@ -636,12 +636,13 @@ impl CorridorDynamic {
         self.level = self.level.max(passed);
         let rw = b.rewards;
         let goal = self.level >= b.corridor.levels;
+        let at_limit = self.steps >= b.max_steps;
         let (reward, terminated) = if collided {
             self.collided = true;
             (rw.collision, true)
         } else if goal {
             (rw.goal, true)
-        } else if self.steps >= b.max_steps && b.time_limit == TimeLimitRule::Terminal {
+        } else if at_limit && b.time_limit == TimeLimitRule::Terminal {
             (rw.time_limit, true)
         } else {
             let d_prev = (p_prev - self.goal).norm();
@@ -657,7 +658,7 @@ impl CorridorDynamic {
                 false,
             )
         };
-        let truncated = !terminated && self.steps >= b.max_steps;
+        let truncated = !terminated && at_limit;
         self.live = !terminated && !truncated;
         self.vector_into(&mut obs[3 * hw..]);
         self.prev_dist = per_axis(&p, &self.goal);

@@ -98,14 +98,14 @@ pub const CONTINUOUS_ENV_NAMES: [&str; 7] = [
 /// time limit with [`TimeLimitRule::Truncate`], and the `-small` variants of all four), or
 /// `None`.
 pub fn corridor_config(name: &str) -> Option<CorridorConfig> {
-    let (base, rule) = match name.strip_suffix("-small") {
+    let (base, cfg) = match name.strip_suffix("-small") {
         Some(b) => (b, CorridorConfig::small()),
         None => (name, CorridorConfig::default()),
     };
     match base {
-        "corridor-static" | "corridor-static-continuous" => Some(rule),
+        "corridor-static" | "corridor-static-continuous" => Some(cfg),
         "corridor-static-truncated" | "corridor-static-continuous-truncated" => {
-            Some(rule.with_time_limit(TimeLimitRule::Truncate))
+            Some(cfg.with_time_limit(TimeLimitRule::Truncate))
         }
         _ => None,
     }
