@@ -3,7 +3,7 @@
 //! flights through layouts that no reported evaluation uses.
 //!
 //! `cargo run --release --example corridor_screen -- [--env NAME] [--algo dqn|ddqn]
-//! [--time-limit terminal|truncate] [--reward-scale C] [--loss huber|mse] [--seed S]
+//! [--time-limit terminal|truncate] [--reward-scale C] [--loss huber|mse] [--n-step N] [--seed S]
 //! [--steps N] [--layouts K] [--layout-root R]`
 //!
 //! Defaults: `corridor-static-small` (40 × 40 depth, two levels: a run takes about 40 s),
@@ -28,6 +28,7 @@ struct Args {
     time_limit: TimeLimitRule,
     reward_scale: f32,
     mse: bool,
+    n_step: usize,
     seed: u64,
     steps: u64,
     layouts: u64,
@@ -41,6 +42,7 @@ fn parse(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
         time_limit: TimeLimitRule::Terminal,
         reward_scale: 1.0,
         mse: false,
+        n_step: 1,
         seed: 5100,
         steps: 10_000,
         layouts: 100,
@@ -76,6 +78,7 @@ fn parse(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
                     _ => return Err(bad("huber or mse")),
                 }
             }
+            "--n-step" => a.n_step = whole()?.max(1) as usize,
             "--seed" => a.seed = whole()?,
             "--steps" => a.steps = whole()?,
             "--layouts" => a.layouts = whole()?.max(1),
@@ -141,6 +144,7 @@ fn real_main() -> Result<(), BoxError> {
     if a.mse {
         dqn.loss = TdLoss::Mse;
     }
+    dqn.n_step = a.n_step;
     let opts = TrainOptions {
         total_steps: a.steps,
         seed: a.seed,
@@ -164,13 +168,14 @@ fn real_main() -> Result<(), BoxError> {
         (0..a.layouts).map(|k| a.layout_root + k),
     )?;
     println!(
-        "{} {} seed {} (time limit {:?}, reward scale {}, loss {}): {} steps, {} episodes, {wall:.1} s | {} layouts: goal {:.0}%, collision {:.0}%, time limit {:.0}%, {steps:.0} steps",
+        "{} {} seed {} (time limit {:?}, reward scale {}, loss {}, n-step {}): {} steps, {} episodes, {wall:.1} s | {} layouts: goal {:.0}%, collision {:.0}%, time limit {:.0}%, {steps:.0} steps",
         a.env,
         a.algo,
         a.seed,
         a.time_limit,
         a.reward_scale,
         if a.mse { "mse" } else { "huber" },
+        a.n_step,
         t.steps(),
         t.episodes(),
         a.layouts,

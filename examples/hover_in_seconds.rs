@@ -6,7 +6,7 @@
 //!
 //! `cargo run --release --example hover_in_seconds -- [--seeds N] [--first-seed S]
 //! [--eval-every K] [--eval-episodes E] [--eval-root R] [--max-steps M] [--target P]
-//! [--config FILE.toml] [--env-config FILE.toml] [--out FILE.csv] [--quiet]`
+//! [--threads T] [--config FILE.toml] [--env-config FILE.toml] [--out FILE.csv] [--quiet]`
 //!
 //! For each training seed `S, S+1, ..., S+N-1` (default 5 seeds from 0): train with the
 //! preset (or the whole TD3 config of `--config`, as `kestrel train --print-config` writes
@@ -21,8 +21,11 @@
 //! The training wall time counts only the training (building the learner, env steps,
 //! acting, gradient steps); the evaluations are timed apart and the total is both. The
 //! training CPU time of the thread (Linux `/proc/thread-self/schedstat`) is printed beside
-//! it, since a loaded machine stretches wall time. Everything runs on one thread
-//! (kestrel-nn's matrix products are sequential by default).
+//! it, since a loaded machine stretches wall time. With `--threads 1` (the default)
+//! everything runs on one thread (kestrel-nn's matrix products are sequential by default).
+//! `--threads 2` sets [`kestrel_nn::Parallelism::Pair`]: TD3 runs its twin critics' passes
+//! on two cores ([`kestrel_nn::join2`]), bitwise the same numbers as on one, and the CPU
+//! time is then the process's (both threads, the helper's waiting spins included).
 //!
 //! Prints one line per evaluation (unless `--quiet`), one table row per seed, then the mean
 //! training wall time to the target with a 95% bootstrap interval over the seeds that reached
@@ -52,6 +55,7 @@ struct Args {
     eval_root: u64,
     max_steps: u64,
     target: f64,
+    threads: u64,
     config: Option<PathBuf>,
     env_config: Option<PathBuf>,
     out: Option<PathBuf>,
@@ -59,7 +63,7 @@ struct Args {
 }
 
 const USAGE: &str = "usage: hover_in_seconds [--seeds N] [--first-seed S] [--eval-every K] \
-[--eval-episodes E] [--eval-root R] [--max-steps M] [--target P] [--config FILE.toml] \
+[--eval-episodes E] [--eval-root R] [--max-steps M] [--target P] [--threads T] [--config FILE.toml] \
 [--env-config FILE.toml] [--out FILE.csv] [--quiet]";
 
 fn parse_u64(name: &str, v: &str, min: u64) -> Result<u64, String> {
@@ -81,6 +85,7 @@ fn parse_args(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
         eval_root: EVAL_ROOT,
         max_steps: 300_000,
         target: 0.95,
+        threads: 1,
         config: None,
         env_config: None,
         out: None,
@@ -105,6 +110,12 @@ fn parse_args(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
             "--eval-episodes" => a.eval_episodes = parse_u64(&flag, &v, 1)?,
             "--eval-root" => a.eval_root = parse_u64(&flag, &v, 0)?,
             "--max-steps" => a.max_steps = parse_u64(&flag, &v, 1)?,
+            "--threads" => {
+                a.threads = parse_u64(&flag, &v, 1)?;
+                if a.threads > 2 {
+                    return Err(format!("--threads must be 1 or 2, got {}", a.threads));
+                }
+            }
             "--target" => {
                 a.target = v
                     .parse()
@@ -133,6 +144,18 @@ fn thread_cpu_seconds() -> Option<f64> {
     let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
     let ns: u64 = text.split_whitespace().next()?.parse().ok()?;
     Some(ns as f64 * 1e-9)
+}
+
+/// CPU time of the whole process (s, every thread), from `CLOCK_PROCESS_CPUTIME_ID`.
+fn process_cpu_seconds() -> Option<f64> {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec for the duration of the call.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &raw mut ts) };
+    (rc == 0).then_some(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
 }
 
 /// What an evaluation measured.
@@ -215,6 +238,12 @@ fn run_seed(
     a: &Args,
 ) -> Result<SeedRun, BoxError> {
     let total = Instant::now();
+    // The training CPU clock: the thread's on one thread, the process's on more.
+    let cpu_now = if a.threads > 1 {
+        process_cpu_seconds
+    } else {
+        thread_cpu_seconds
+    };
     let opts = TrainOptions {
         total_steps: a.max_steps,
         seed,
@@ -225,12 +254,12 @@ fn run_seed(
     let (mut train_wall, mut train_cpu, mut eval_wall) = (0.0, Some(0.0), 0.0);
     let timed = |wall: &mut f64, cpu: &mut Option<f64>, t0: Instant, c0: Option<f64>| {
         *wall += t0.elapsed().as_secs_f64();
-        *cpu = match (*cpu, c0, thread_cpu_seconds()) {
+        *cpu = match (*cpu, c0, cpu_now()) {
             (Some(acc), Some(c0), Some(c1)) => Some(acc + (c1 - c0)),
             _ => None,
         };
     };
-    let (t0, c0) = (Instant::now(), thread_cpu_seconds());
+    let (t0, c0) = (Instant::now(), cpu_now());
     let mut t = kestrel_ac::trainer(
         cfg,
         CrazyflieHoverEnv::new(*env_cfg)?,
@@ -241,7 +270,7 @@ fn run_seed(
     let mut evals = 0;
     let success = loop {
         let next = t.steps().saturating_add(a.eval_every).min(a.max_steps);
-        let (t0, c0) = (Instant::now(), thread_cpu_seconds());
+        let (t0, c0) = (Instant::now(), cpu_now());
         t.run_until(next, &mut [])?;
         timed(&mut train_wall, &mut train_cpu, t0, c0);
         let e0 = Instant::now();
@@ -334,6 +363,9 @@ fn main() {
 
 fn real_main() -> Result<(), BoxError> {
     let a = parse_args(std::env::args().skip(1))?;
+    if a.threads > 1 {
+        kestrel_nn::set_parallelism(kestrel_nn::Parallelism::Pair);
+    }
     let cfg = read_toml(a.config.as_deref())?.unwrap_or_else(Td3Config::hover_r2);
     cfg.validate()?;
     let env_cfg = read_toml(a.env_config.as_deref())?.unwrap_or_else(HoverConfig::linear_r2);
@@ -346,7 +378,7 @@ fn real_main() -> Result<(), BoxError> {
         std::fs::create_dir_all(dir).map_err(|e| format!("create {}: {e}", dir.display()))?;
     }
     println!(
-        "TD3 `{}` on quad-hover-crazyflie{}: seeds {}..{}, eval every {} steps on {} starts (reset seeds {}+k), target {:.0}%, budget {} steps",
+        "TD3 `{}` on quad-hover-crazyflie{}: seeds {}..{}, eval every {} steps on {} starts (reset seeds {}+k), target {:.0}%, budget {} steps, {} thread(s)",
         a.config
             .as_ref()
             .map_or_else(|| "hover-r2".into(), |p| p.display().to_string()),
@@ -359,7 +391,8 @@ fn real_main() -> Result<(), BoxError> {
         a.eval_episodes,
         a.eval_root,
         100.0 * a.target,
-        a.max_steps
+        a.max_steps,
+        a.threads
     );
     let mut runs = Vec::new();
     for seed in a.first_seed..a.first_seed + a.seeds {

@@ -13,6 +13,10 @@
 //!   three stacked depth frames), trained on the fixed training layout and evaluated twice: on
 //!   the training layout and on the test layout whose level order is shuffled at every reset
 //!   (`corridor-dynamic-shuffled`; the `shuffled_*` metrics).
+//! - **Ours, beside the thesis's rows** (docs/results/corridor.md §3.1d): `trunc-*` train on
+//!   the corridor whose time limit is a truncation (`corridor-static-truncated`,
+//!   `corridor-static-continuous-truncated`); `nstep-ddqn` and `nstep-dqn` train the
+//!   thesis's corridor with [`NSTEP_N`]-step returns, every other value the preset's.
 //! - **Baselines** (ours, not trained): the uniformly random policy and the scripted gap pilot
 //!   ([`kestrel_corridor::scripted::corridor_gap_action`], which knows the layout) on the static
 //!   corridor: the floor and the ceiling of the static table.
@@ -137,6 +141,18 @@ fn cell(id: &str, label: &str, env: &str, algo: &str) -> Cell {
         full: budget(FULL_STEPS, 500, 10_000),
         overrides: BTreeMap::new(),
     }
+}
+
+/// The n of the `nstep-*` cells: Rainbow's 3-step return (Hessel et al. 2018), fixed before
+/// any run. The thesis's learners bootstrap after one step.
+pub const NSTEP_N: i64 = 3;
+
+/// `c` with `n_step` = [`NSTEP_N`]: the target `Σ_{k<n} γ^k r_{t+k} + γ^n max Q(s_{t+n})`
+/// brings a level's +20 to the states `n` steps before it in one backup instead of `n`.
+fn nstep(mut c: Cell) -> Cell {
+    c.overrides
+        .insert("n_step".into(), toml::Value::Integer(NSTEP_N));
+    c
 }
 
 /// The per-layout metrics of [`layout_metrics`]: key, label, unit, higher is better. The
@@ -265,6 +281,18 @@ pub fn paper() -> Paper {
             "corridor-static-continuous-truncated",
             "ppo",
         ),
+        nstep(cell(
+            "nstep-ddqn",
+            "DDQN, static, 3-step returns (ours)",
+            "corridor-static",
+            "ddqn",
+        )),
+        nstep(cell(
+            "nstep-dqn",
+            "DQN, static, 3-step returns (ours)",
+            "corridor-static",
+            "dqn",
+        )),
         cell(
             "random",
             "random actions, static (ours)",
@@ -427,6 +455,20 @@ fn claims() -> Vec<Claim> {
             "PPO, static",
             "",
             [0.97, 0.92, 0.89, 0.79]
+        ),
+        row!(
+            "nstep-ddqn",
+            "Table 5.1",
+            "DDQN, static",
+            "",
+            [0.97, 0.94, 0.93, 0.93]
+        ),
+        row!(
+            "nstep-dqn",
+            "Table 5.1",
+            "DQN, static",
+            "",
+            [0.95, 0.93, 0.91, 0.86]
         ),
         row!(
             "dynamic-ddqn",
@@ -1034,10 +1076,14 @@ mod tests {
     #[test]
     fn claims_envs_and_budgets() {
         let p = paper();
-        // 11 rows of four level claims (4 static cells, the 3 truncated ones beside the same
-        // thesis rows, 2 dynamic cells × 2 layouts) and a training time and step count for
-        // each of the thesis's 6 cells.
-        assert_eq!(p.claims.len(), 11 * 4 + 6 * 2);
+        // 13 rows of four level claims (4 static cells, the 3 truncated and the 2 n-step ones
+        // beside the same thesis rows, 2 dynamic cells × 2 layouts) and a training time and
+        // step count for each of the thesis's 6 cells.
+        assert_eq!(p.claims.len(), 13 * 4 + 6 * 2);
+        for id in ["nstep-ddqn", "nstep-dqn"] {
+            let c = p.cells.iter().find(|c| c.id == id).unwrap();
+            assert_eq!(c.overrides["n_step"].as_integer(), Some(3), "{id}");
+        }
         let names: Vec<&str> = crate::registry::envs().iter().map(|e| e.name).collect();
         for c in &p.cells {
             let q = quick_env(&c.env).unwrap();

@@ -20,6 +20,11 @@ pub enum Parallelism {
     Sequential,
     /// Up to this many threads of the global rayon pool (0 means all of them).
     Rayon(usize),
+    /// Two threads for pairs of independent passes ([`crate::join2`]: a twin-critic
+    /// learner's two critics), each pass's matrix products on one thread. For small networks,
+    /// whose products are too short to split across a pool, and bitwise the same results as
+    /// [`Parallelism::Sequential`].
+    Pair,
 }
 
 thread_local! {
@@ -37,8 +42,9 @@ pub fn parallelism() -> Parallelism {
 }
 
 /// Runs `f` with [`Parallelism::Sequential`] on the calling thread, restoring the previous
-/// setting afterwards (also when `f` panics): the per-chunk work of a batch-parallel layer.
-pub(crate) fn sequentially<R>(f: impl FnOnce() -> R) -> R {
+/// setting afterwards (also when `f` panics): the per-chunk work of a batch-parallel layer,
+/// or of a learner that runs two networks on two threads.
+pub fn sequentially<R>(f: impl FnOnce() -> R) -> R {
     struct Restore(Parallelism);
     impl Drop for Restore {
         fn drop(&mut self) {
@@ -52,7 +58,7 @@ pub(crate) fn sequentially<R>(f: impl FnOnce() -> R) -> R {
 
 fn faer_par() -> Par {
     match parallelism() {
-        Parallelism::Sequential => Par::Seq,
+        Parallelism::Sequential | Parallelism::Pair => Par::Seq,
         Parallelism::Rayon(n) => Par::rayon(n),
     }
 }

@@ -495,6 +495,19 @@ impl Parameters for Critic {
     }
 }
 
+/// Runs `f` on both critics of a twin pair ([`kestrel_nn::join2`]): on two cores when the
+/// calling thread's matrix products may use more than one ([`kestrel_nn::parallelism`], set
+/// by `--threads`), otherwise one after the other. The results are bitwise those of the
+/// sequential order: a twin-critic run gives the same numbers at one thread and at two.
+pub(crate) fn on_both_critics<T: Send>(
+    critics: &mut [Critic; 2],
+    f: impl Fn(&mut Critic) -> Result<T, AcError> + Sync,
+) -> Result<[T; 2], AcError> {
+    let [c1, c2] = critics;
+    let (r1, r2) = kestrel_nn::join2(|| f(c1), || f(c2));
+    Ok([r1?, r2?])
+}
+
 /// Soft target update `θ' ← τθ + (1 − τ)θ'` (DDPG/TD3/SAC, and docs/papers.md §2 eq. 28).
 pub fn soft_update(
     target: &mut (impl Parameters + ?Sized),

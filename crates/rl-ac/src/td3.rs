@@ -22,7 +22,7 @@ use crate::agent::{Agent, Policy};
 use crate::common::{
     AcError, ActionScaler, BatchTensors, Critic, Noise, NoiseConfig, actor_mlp, add_action_l2,
     check_action_l2, check_finite, check_lr, check_tau, check_value, clipped_normal, config_err,
-    soft_update,
+    on_both_critics, soft_update,
 };
 use crate::offpolicy::{
     ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Part, Setup,
@@ -135,8 +135,7 @@ pub fn td3_target(
     eps: &Tensor,
 ) -> Result<Tensor, AcError> {
     let a2 = actor_t.predict(s2)?.add(eps)?.clamp(-1.0, 1.0);
-    let q1 = critics_t[0].predict(s2, &a2)?;
-    let q2 = critics_t[1].predict(s2, &a2)?;
+    let [q1, q2] = on_both_critics(critics_t, |c| c.predict(s2, &a2))?;
     Ok(r.add(&q1.minimum(&q2)?.mul(disc)?)?)
 }
 
@@ -170,21 +169,21 @@ impl Td3 {
         )?;
         check_finite(&y, "TD3 target", step)?;
 
-        // Critic loss: MSE(Q1, y) + MSE(Q2, y), IS-weighted for PER rows.
-        let q1 = self.critics[0].forward(&bt.s, &bt.a)?;
-        let q2 = self.critics[1].forward(&bt.s, &bt.a)?;
-        let (l1, l2) = if self.prioritized {
-            (
-                loss::weighted_mse(&q1, &y, batch.weights())?,
-                loss::weighted_mse(&q2, &y, batch.weights())?,
-            )
-        } else {
-            (loss::mse(&q1, &y)?, loss::mse(&q2, &y)?)
-        };
-        check_value(l1.value + l2.value, "TD3 critic loss", step)?;
-        self.critics.zero_grad();
-        self.critics[0].backward_params(&l1.grad)?;
-        self.critics[1].backward_params(&l2.grad)?;
+        // Critic loss: MSE(Q1, y) + MSE(Q2, y), IS-weighted for PER rows; the two critics'
+        // passes are independent, so they may run on two threads.
+        let prioritized = self.prioritized;
+        let [(q1, l1), (q2, l2)] = on_both_critics(&mut self.critics, |c| {
+            let q = c.forward(&bt.s, &bt.a)?;
+            let l = if prioritized {
+                loss::weighted_mse(&q, &y, batch.weights())?
+            } else {
+                loss::mse(&q, &y)?
+            };
+            c.zero_grad();
+            c.backward_params(&l.grad)?;
+            Ok((q, l.value))
+        })?;
+        check_value(l1 + l2, "TD3 critic loss", step)?;
         self.critic_opt.step(&mut self.critics[..])?;
         let td = self.prioritized.then(|| {
             (0..b)
@@ -389,6 +388,70 @@ mod tests {
                 want[i]
             );
         }
+    }
+
+    /// The twin critics on two cores (`Parallelism::Pair`) give bitwise the networks of the
+    /// sequential order, over enough iterations for the actor and target steps to run.
+    #[test]
+    fn twin_critics_on_two_cores_equal_one_core_bitwise() {
+        use kestrel_core::seed::rng_from_seed;
+        use kestrel_nn::{Parallelism, set_parallelism};
+        use kestrel_replay::{ReplayConfig, Transition, Uniform};
+        use rand::Rng;
+
+        let (od, ad) = (5, 2);
+        let mut cfg = Td3Config::default();
+        cfg.off.batch_size = 16;
+        cfg.off.actor_hidden = vec![8, 8];
+        cfg.off.critic_hidden = vec![8, 8];
+        let mut buf = Uniform::new(ReplayConfig::new(1000, od, ad)).unwrap();
+        let mut rng = rng_from_seed(3);
+        for t in 0..200 {
+            let s: Vec<f32> = (0..od).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let s2: Vec<f32> = (0..od).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let a: Vec<f32> = (0..ad).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let reward = s[0] - a[1];
+            buf.push(&Transition {
+                obs: &s,
+                action: &a,
+                reward,
+                next_obs: &s2,
+                terminated: t % 50 == 49,
+                truncated: false,
+            })
+            .unwrap();
+        }
+        let run = |par: Parallelism| {
+            set_parallelism(par);
+            let mut learner = Td3Learner::new(&cfg, od, ad, 11).unwrap();
+            let (mut rng, mut batch) = (rng_from_seed(5), Batch::new(16, od, ad));
+            for _ in 0..25 {
+                buf.sample_into(&mut batch, &mut rng).unwrap();
+                learner.update(&batch, &mut rng).unwrap();
+            }
+            set_parallelism(Parallelism::Sequential);
+            let t = &learner.0;
+            let bits = |p: &dyn Parameters| -> Vec<u32> {
+                p.params()
+                    .iter()
+                    .flat_map(|q| q.value.data().iter().map(|v| v.to_bits()))
+                    .collect()
+            };
+            [
+                bits(&t.actor),
+                bits(&t.critics[0]),
+                bits(&t.critics[1]),
+                bits(&t.critics_t[1]),
+            ]
+        };
+        let one = run(Parallelism::Sequential);
+        let two = run(Parallelism::Pair);
+        assert_eq!(one, two);
+        // And the learner moved: the critics differ from a fresh one's.
+        let fresh = Td3Learner::new(&cfg, od, ad, 11).unwrap();
+        let v0: Vec<f32> = fresh.0.critics[0].params()[0].value.data().to_vec();
+        let v1: Vec<u32> = v0.iter().map(|v| v.to_bits()).collect();
+        assert_ne!(one[1][..v1.len()], v1[..]);
     }
 
     #[test]

@@ -54,7 +54,7 @@ fn sum_wide(xs: &[f32]) -> f32 {
 /// thread's [`crate::Parallelism`], at most one chunk per image.
 fn batch_threads(b: usize) -> usize {
     match parallelism() {
-        Parallelism::Sequential => 1,
+        Parallelism::Sequential | Parallelism::Pair => 1,
         Parallelism::Rayon(0) => rayon::current_num_threads(),
         Parallelism::Rayon(n) => n,
     }
