@@ -204,145 +204,15 @@ pub fn envs() -> Vec<EnvEntry> {
             description: "MountainCarContinuous-v0 (gymnasium-exact), 999 steps",
             make: |_| Ok(continuous(kestrel_classic::make_mountain_car_continuous())),
         },
-        EnvEntry {
-            name: "quad-target",
-            description: "quadrotor target reaching, docs/papers.md §2: 36-D obs, 4 rotor speeds, 15 s",
-            make: quad_target,
-        },
-        EnvEntry {
-            name: "quad-target-hover",
-            description: "quad-target with rotor speeds around hover, w_hover (1 + 0.1 a) (ours)",
-            make: quad_target,
-        },
-        EnvEntry {
-            name: "quad-target-hover-rates",
-            description: "quad-target-hover with the body rates observed: 45-D obs (ours)",
-            make: quad_target,
-        },
-        EnvEntry {
-            name: "quad-target-hover-rates-linear",
-            description: "quad-target-hover-rates with 0.05 d subtracted from the reward (ours)",
-            make: quad_target,
-        },
-        EnvEntry {
-            name: "quad-target-hover-rates-explore",
-            description: "quad-target-hover-rates from exploring starts around the climb (ours)",
-            make: quad_target,
-        },
-        EnvEntry {
-            name: "quad-target-hover-rates-explore-linear",
-            description: "quad-target-hover-rates-explore with 0.05 d subtracted from the reward (ours)",
-            make: quad_target,
-        },
-        EnvEntry {
-            name: "quad-target-hover-rates-explore-linear-r5",
-            description: "quad-target-hover-rates-explore-linear, each action held 50 ms (ours)",
-            make: quad_target,
-        },
-        EnvEntry {
-            name: "quad-target-hover-rates-explore-linear-r10",
-            description: "quad-target-hover-rates-explore-linear, each action held 0.1 s (ours)",
-            make: quad_target,
-        },
-        EnvEntry {
-            name: "quad-target-hover-rates-explore-linear4x-r2",
-            description: "quad-target-hover-rates-explore with 0.2 d subtracted, each action held 20 ms (ours)",
-            make: quad_target,
-        },
-        EnvEntry {
-            name: "quad-hover-crazyflie",
-            description: "Crazyflie 2.x hover and position task, normalized RPM actions",
-            make: |_| Ok(continuous(kestrel_quad::CrazyflieHoverEnv::standard())),
-        },
-        EnvEntry {
-            name: "quad-hover-crazyflie-linear-r2",
-            description: "Crazyflie hover, linear distance cost, each action held 20 ms (50 Hz)",
-            make: quad_target,
-        },
     ];
-    let corridor: [(&'static str, &'static str, bool); 16] = [
-        (
-            "corridor-static",
-            "thesis corridor, 4 lattice levels, 150x150 depth + state, 6 actions",
-            true,
-        ),
-        (
-            "corridor-static-continuous",
-            "thesis corridor, 150x150 depth + state, velocity in [-1, 1]^3",
-            false,
-        ),
-        (
-            "corridor-dynamic",
-            "thesis corridor with moving obstacles, 3 stacked depth frames, 6 actions",
-            true,
-        ),
-        (
-            "corridor-dynamic-shuffled",
-            "dynamic corridor, test layout with shuffled levels",
-            true,
-        ),
-        (
-            "corridor-static-truncated",
-            "corridor-static with the time limit as a truncation, bootstrapped (ours)",
-            true,
-        ),
-        (
-            "corridor-static-continuous-truncated",
-            "corridor-static-continuous with the time limit as a truncation (ours)",
-            false,
-        ),
-        (
-            "corridor-static-small",
-            "reduced thesis corridor (--quick): 2 levels in 20 m, 40x40 depth, 6 actions",
-            true,
-        ),
-        (
-            "corridor-static-continuous-small",
-            "reduced thesis corridor (--quick), velocity in [-1, 1]^3",
-            false,
-        ),
-        (
-            "corridor-static-truncated-small",
-            "corridor-static-small with the time limit as a truncation (ours)",
-            true,
-        ),
-        (
-            "corridor-static-continuous-truncated-small",
-            "corridor-static-continuous-small with the time limit as a truncation (ours)",
-            false,
-        ),
-        (
-            "corridor-dynamic-small",
-            "reduced dynamic corridor (--quick): 2 levels, 3 stacked 40x40 depth frames",
-            true,
-        ),
-        (
-            "corridor-dynamic-shuffled-small",
-            "reduced dynamic corridor, test layout with shuffled levels",
-            true,
-        ),
-        (
-            "channel",
-            "I-TD3 narrow obstacle channel, quadrotor under PID attitude control",
-            false,
-        ),
-        (
-            "channel-progress",
-            "the I-TD3 channel with the baselines' symmetric progress reward",
-            false,
-        ),
-        (
-            "tracking",
-            "60x60 m arena, moving ground target seen through a simulated detector",
-            true,
-        ),
-        (
-            "tracking-continuous",
-            "tracking with [forward speed, yaw rate] in [-1, 1]^2 for DDPG and SAC",
-            false,
-        ),
-    ];
-    for (name, description, discrete) in corridor {
+    for (name, description) in kestrel_quad::ENV_DESCRIPTIONS {
+        all.push(EnvEntry {
+            name,
+            description,
+            make: quad_target,
+        });
+    }
+    for (name, description, discrete) in kestrel_corridor::ENV_DESCRIPTIONS {
         let make: fn(&str) -> Result<AnyEnv, EnvError> = if discrete {
             |n| {
                 kestrel_corridor::make_discrete_env(n)

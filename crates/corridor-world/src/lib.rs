@@ -93,6 +93,91 @@ pub const CONTINUOUS_ENV_NAMES: [&str; 7] = [
     "tracking-continuous",
 ];
 
+/// Every env of this crate as `(name, description, discrete actions)`, in the order the
+/// CLI's registry and the Python bindings show them; the one list of their descriptions.
+pub const ENV_DESCRIPTIONS: [(&str, &str, bool); 16] = [
+    (
+        "corridor-static",
+        "thesis corridor, 4 lattice levels, 150x150 depth + state, 6 actions",
+        true,
+    ),
+    (
+        "corridor-static-continuous",
+        "thesis corridor, 150x150 depth + state, velocity in [-1, 1]^3",
+        false,
+    ),
+    (
+        "corridor-dynamic",
+        "thesis corridor with moving obstacles, 3 stacked depth frames, 6 actions",
+        true,
+    ),
+    (
+        "corridor-dynamic-shuffled",
+        "dynamic corridor, test layout with shuffled levels",
+        true,
+    ),
+    (
+        "corridor-static-truncated",
+        "corridor-static with the time limit as a truncation, bootstrapped (ours)",
+        true,
+    ),
+    (
+        "corridor-static-continuous-truncated",
+        "corridor-static-continuous with the time limit as a truncation (ours)",
+        false,
+    ),
+    (
+        "corridor-static-small",
+        "reduced thesis corridor (--quick): 2 levels in 20 m, 40x40 depth, 6 actions",
+        true,
+    ),
+    (
+        "corridor-static-continuous-small",
+        "reduced thesis corridor (--quick), velocity in [-1, 1]^3",
+        false,
+    ),
+    (
+        "corridor-static-truncated-small",
+        "corridor-static-small with the time limit as a truncation (ours)",
+        true,
+    ),
+    (
+        "corridor-static-continuous-truncated-small",
+        "corridor-static-continuous-small with the time limit as a truncation (ours)",
+        false,
+    ),
+    (
+        "corridor-dynamic-small",
+        "reduced dynamic corridor (--quick): 2 levels, 3 stacked 40x40 depth frames",
+        true,
+    ),
+    (
+        "corridor-dynamic-shuffled-small",
+        "reduced dynamic corridor, test layout with shuffled levels",
+        true,
+    ),
+    (
+        "channel",
+        "I-TD3 narrow obstacle channel, quadrotor under PID attitude control",
+        false,
+    ),
+    (
+        "channel-progress",
+        "the I-TD3 channel with the baselines' symmetric progress reward",
+        false,
+    ),
+    (
+        "tracking",
+        "60x60 m arena, moving ground target seen through a simulated detector",
+        true,
+    ),
+    (
+        "tracking-continuous",
+        "tracking with [forward speed, yaw rate] in [-1, 1]^2 for DDPG and SAC",
+        false,
+    ),
+];
+
 /// The config of the static corridor called `name` (`corridor-static`,
 /// `corridor-static-continuous`, their `-truncated` variants, which end a flight at the
 /// time limit with [`TimeLimitRule::Truncate`], and the `-small` variants of all four), or
@@ -175,6 +260,21 @@ pub fn make_continuous_env(name: &str) -> Option<kestrel_core::DynContinuousEnv>
 mod tests {
     use super::*;
     use kestrel_core::Env;
+
+    /// The descriptions hold every name once, with the name lists' action kind.
+    #[test]
+    fn descriptions_cover_every_env() {
+        let mut described: Vec<(&str, bool)> =
+            ENV_DESCRIPTIONS.iter().map(|d| (d.0, d.2)).collect();
+        let mut named: Vec<(&str, bool)> = DISCRETE_ENV_NAMES
+            .iter()
+            .map(|n| (*n, true))
+            .chain(CONTINUOUS_ENV_NAMES.iter().map(|n| (*n, false)))
+            .collect();
+        described.sort_unstable();
+        named.sort_unstable();
+        assert_eq!(described, named);
+    }
 
     /// Every registered name builds an env of its kind (cheaply: only the small variants
     /// render here), and the small variants are the reduced configs.

@@ -29,115 +29,13 @@ pub fn entries() -> Vec<(&'static str, &'static str)> {
             "mountain-car-continuous",
             "MountainCarContinuous-v0 (gymnasium-exact), 999 steps",
         ),
-        (
-            "quad-target",
-            "quadrotor target reaching, docs/papers.md §2: 36-D obs, 4 rotor speeds, 15 s",
-        ),
-        (
-            "quad-target-hover",
-            "quad-target with rotor speeds around hover, w_hover (1 + 0.1 a) (ours)",
-        ),
-        (
-            "quad-target-hover-rates",
-            "quad-target-hover with the body rates observed: 45-D obs (ours)",
-        ),
-        (
-            "quad-target-hover-rates-linear",
-            "quad-target-hover-rates with 0.05 d subtracted from the reward (ours)",
-        ),
-        (
-            "quad-target-hover-rates-explore",
-            "quad-target-hover-rates from exploring starts around the climb (ours)",
-        ),
-        (
-            "quad-target-hover-rates-explore-linear",
-            "quad-target-hover-rates-explore with 0.05 d subtracted from the reward (ours)",
-        ),
-        (
-            "quad-target-hover-rates-explore-linear-r5",
-            "quad-target-hover-rates-explore-linear, each action held 50 ms (ours)",
-        ),
-        (
-            "quad-target-hover-rates-explore-linear-r10",
-            "quad-target-hover-rates-explore-linear, each action held 0.1 s (ours)",
-        ),
-        (
-            "quad-target-hover-rates-explore-linear4x-r2",
-            "quad-target-hover-rates-explore with 0.2 d subtracted, each action held 20 ms (ours)",
-        ),
-        (
-            "quad-hover-crazyflie",
-            "Crazyflie 2.x hover and position task, normalized RPM actions",
-        ),
-        (
-            "quad-hover-crazyflie-linear-r2",
-            "Crazyflie hover, linear distance cost, each action held 20 ms (50 Hz)",
-        ),
-        (
-            "corridor-static",
-            "thesis corridor, 4 lattice levels, 150x150 depth + state, 6 actions",
-        ),
-        (
-            "corridor-static-continuous",
-            "thesis corridor, 150x150 depth + state, velocity in [-1, 1]^3",
-        ),
-        (
-            "corridor-dynamic",
-            "thesis corridor with moving obstacles, 3 stacked depth frames, 6 actions",
-        ),
-        (
-            "corridor-dynamic-shuffled",
-            "dynamic corridor, test layout with shuffled levels",
-        ),
-        (
-            "corridor-static-truncated",
-            "corridor-static with the time limit as a truncation, bootstrapped (ours)",
-        ),
-        (
-            "corridor-static-continuous-truncated",
-            "corridor-static-continuous with the time limit as a truncation (ours)",
-        ),
-        (
-            "corridor-static-small",
-            "reduced thesis corridor (--quick): 2 levels in 20 m, 40x40 depth, 6 actions",
-        ),
-        (
-            "corridor-static-continuous-small",
-            "reduced thesis corridor (--quick), velocity in [-1, 1]^3",
-        ),
-        (
-            "corridor-static-truncated-small",
-            "corridor-static-small with the time limit as a truncation (ours)",
-        ),
-        (
-            "corridor-static-continuous-truncated-small",
-            "corridor-static-continuous-small with the time limit as a truncation (ours)",
-        ),
-        (
-            "corridor-dynamic-small",
-            "reduced dynamic corridor (--quick): 2 levels, 3 stacked 40x40 depth frames",
-        ),
-        (
-            "corridor-dynamic-shuffled-small",
-            "reduced dynamic corridor, test layout with shuffled levels",
-        ),
-        (
-            "channel",
-            "I-TD3 narrow obstacle channel, quadrotor under PID attitude control",
-        ),
-        (
-            "channel-progress",
-            "the I-TD3 channel with the baselines' symmetric progress reward",
-        ),
-        (
-            "tracking",
-            "60x60 m arena, moving ground target seen through a simulated detector",
-        ),
-        (
-            "tracking-continuous",
-            "tracking with [forward speed, yaw rate] in [-1, 1]^2 for DDPG and SAC",
-        ),
     ];
+    all.extend(kestrel_quad::ENV_DESCRIPTIONS);
+    all.extend(
+        kestrel_corridor::ENV_DESCRIPTIONS
+            .iter()
+            .map(|&(name, description, _)| (name, description)),
+    );
     all.extend(kestrel_di::registry::ENV_DESCRIPTIONS);
     all
 }

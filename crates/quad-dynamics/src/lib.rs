@@ -161,6 +161,55 @@ pub const ENV_NAMES: [&str; 11] = [
     "quad-hover-crazyflie-linear-r2",
 ];
 
+/// Every env of [`ENV_NAMES`] with a one-line description, in the same order: the one list
+/// that the CLI's registry and the Python bindings show.
+pub const ENV_DESCRIPTIONS: [(&str, &str); 11] = [
+    (
+        "quad-target",
+        "quadrotor target reaching, docs/papers.md §2: 36-D obs, 4 rotor speeds, 15 s",
+    ),
+    (
+        "quad-target-hover",
+        "quad-target with rotor speeds around hover, w_hover (1 + 0.1 a) (ours)",
+    ),
+    (
+        "quad-target-hover-rates",
+        "quad-target-hover with the body rates observed: 45-D obs (ours)",
+    ),
+    (
+        "quad-target-hover-rates-linear",
+        "quad-target-hover-rates with 0.05 d subtracted from the reward (ours)",
+    ),
+    (
+        "quad-target-hover-rates-explore",
+        "quad-target-hover-rates from exploring starts around the climb (ours)",
+    ),
+    (
+        "quad-target-hover-rates-explore-linear",
+        "quad-target-hover-rates-explore with 0.05 d subtracted from the reward (ours)",
+    ),
+    (
+        "quad-target-hover-rates-explore-linear-r5",
+        "quad-target-hover-rates-explore-linear, each action held 50 ms (ours)",
+    ),
+    (
+        "quad-target-hover-rates-explore-linear-r10",
+        "quad-target-hover-rates-explore-linear, each action held 0.1 s (ours)",
+    ),
+    (
+        "quad-target-hover-rates-explore-linear4x-r2",
+        "quad-target-hover-rates-explore with 0.2 d subtracted, each action held 20 ms (ours)",
+    ),
+    (
+        "quad-hover-crazyflie",
+        "Crazyflie 2.x hover and position task, normalized RPM actions",
+    ),
+    (
+        "quad-hover-crazyflie-linear-r2",
+        "Crazyflie hover, linear distance cost, each action held 20 ms (50 Hz)",
+    ),
+];
+
 /// The env called `name` with its default config, boxed, or `None` for an unknown name.
 ///
 /// ```
@@ -183,4 +232,20 @@ pub fn make_env(name: &str) -> Option<kestrel_core::DynContinuousEnv> {
     Some(Box::new(
         QuadTargetEnv::new(config).expect("the named configs are valid"),
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The descriptions name every env, in [`ENV_NAMES`]' order, and each name builds.
+    #[test]
+    fn descriptions_cover_every_env() {
+        let described: Vec<&str> = ENV_DESCRIPTIONS.iter().map(|d| d.0).collect();
+        assert_eq!(described, ENV_NAMES);
+        for (name, description) in ENV_DESCRIPTIONS {
+            assert!(make_env(name).is_some(), "{name}");
+            assert!(!description.is_empty(), "{name}");
+        }
+    }
 }
