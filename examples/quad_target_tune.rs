@@ -4,7 +4,7 @@
 //! perturbed starts around it.
 //!
 //! `cargo run --release --example quad_target_tune -- [--env NAME] [--preset NAME]
-//! [--linear W] [--bonus B,S] [--crash R] [--repeat R] [--seed S] [--steps N] [--starts K] [--start-root R]`
+//! [--linear W] [--bonus B,S] [--crash R] [--alive C] [--relative yes|no] [--repeat R] [--seed S] [--steps N] [--starts K] [--start-root R]`
 //!
 //! Defaults: `quad-target-hover-rates-explore-linear`, TD3 `hover-r2` (or `hover`,
 //! `etgl-paper`, `default`), the variant's own
@@ -30,6 +30,8 @@ struct Args {
     linear: Option<f64>,
     bonus: Option<(f64, f64)>,
     crash: Option<f64>,
+    alive: Option<f64>,
+    relative: bool,
     repeat: Option<usize>,
     seed: u64,
     steps: u64,
@@ -44,6 +46,8 @@ fn parse(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
         linear: None,
         bonus: None,
         crash: None,
+        alive: None,
+        relative: false,
         repeat: None,
         seed: 200,
         steps: 150_000,
@@ -80,6 +84,21 @@ fn parse(argv: impl IntoIterator<Item = String>) -> Result<Args, String> {
                         .ok()
                         .filter(|r: &f64| r.is_finite())
                         .ok_or_else(|| bad("a finite number"))?,
+                );
+            }
+            "--relative" => {
+                a.relative = match v.as_str() {
+                    "yes" => true,
+                    "no" => false,
+                    _ => return Err(bad("yes or no")),
+                }
+            }
+            "--alive" => {
+                a.alive = Some(
+                    v.parse()
+                        .ok()
+                        .filter(|r: &f64| r.is_finite() && *r >= 0.0)
+                        .ok_or_else(|| bad("a finite number >= 0"))?,
                 );
             }
             "--repeat" => {
@@ -153,6 +172,12 @@ fn real_main() -> Result<(), BoxError> {
     if let Some(r) = a.repeat {
         cfg.action_repeat = r;
     }
+    if let Some(c) = a.alive {
+        cfg.alive_bonus = c;
+    }
+    if a.relative {
+        cfg.observe_relative = true;
+    }
     let td3 = match a.preset.as_str() {
         "hover-r2" => Td3Config::hover_r2(),
         "hover" => Td3Config::hover(),
@@ -192,12 +217,14 @@ fn real_main() -> Result<(), BoxError> {
         (0..a.starts).map(|k| a.start_root + k),
     )?;
     println!(
-        "{} (linear {}, bonus {}·exp(−(d/{})²), crash {}, repeat {}) td3 {} seed {}: {} steps, {} episodes, {wall:.1} s | paper start: success {:.0}%, crashed {:.0}%, RMSE last 3 s {r0:.3} m | {} starts: success {:.0}%, crashed {:.0}%, RMSE {r1:.3} m",
+        "{} (linear {}, bonus {}·exp(−(d/{})²), crash {}, alive {}, relative {}, repeat {}) td3 {} seed {}: {} steps, {} episodes, {wall:.1} s | paper start: success {:.0}%, crashed {:.0}%, RMSE last 3 s {r0:.3} m | {} starts: success {:.0}%, crashed {:.0}%, RMSE {r1:.3} m",
         a.env,
         cfg.linear_distance_weight,
         cfg.precision_bonus,
         cfg.precision_scale,
         cfg.crash_reward,
+        cfg.alive_bonus,
+        cfg.observe_relative,
         cfg.action_repeat,
         a.preset,
         a.seed,

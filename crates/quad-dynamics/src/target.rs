@@ -85,6 +85,13 @@ pub struct QuadTargetConfig {
     /// `σ` of the precision bonus (m). Default 1.
     #[serde(default = "one")]
     pub precision_scale: f64,
+    /// A constant `c` added to the reward of every step that does not crash. Default 0
+    /// (paper). With a linear weight `w`, the reward `d` metres away is negative beyond
+    /// `d ≈ (0.76 − … ) / w`, and there a crash (−100 once) costs less than flying on, so a
+    /// learner started far out learns to crash; `c ≥ w · d_max` keeps every reward up to
+    /// `d_max` positive while leaving the pull `w` per metre unchanged (ours).
+    #[serde(default)]
+    pub alive_bonus: f64,
     /// Weight of `‖(φ, θ, ψ)‖` in the penalty. Default 0.008 (paper).
     pub angle_weight: f64,
     /// Success radius (m). Default 0.5 (ours; the paper does not define success).
@@ -101,6 +108,12 @@ pub struct QuadTargetConfig {
     /// differences of the Euler sines between slots 10 ms apart).
     #[serde(default)]
     pub observe_body_rates: bool,
+    /// Observe the position relative to the target, `p − p*`, in place of eq. 29's `p`.
+    /// Default false (paper). The target is fixed, so this only moves the origin; but a
+    /// network's initial ReLU kinks lie near its input's zero, which is then the target,
+    /// where the task needs resolution (ours).
+    #[serde(default)]
+    pub observe_relative: bool,
 }
 
 impl Default for QuadTargetConfig {
@@ -121,12 +134,14 @@ impl Default for QuadTargetConfig {
             linear_distance_weight: 0.0,
             precision_bonus: 0.0,
             precision_scale: 1.0,
+            alive_bonus: 0.0,
             angle_weight: 0.008,
             success_radius: 0.5,
             success_window: 3.0,
             action_policy: CommandPolicy::Reject,
             rotor_mapping: RotorMapping::Range,
             observe_body_rates: false,
+            observe_relative: false,
         }
     }
 }
@@ -260,6 +275,7 @@ impl QuadTargetConfig {
             ("distance_weight", self.distance_weight),
             ("linear_distance_weight", self.linear_distance_weight),
             ("precision_bonus", self.precision_bonus),
+            ("alive_bonus", self.alive_bonus),
             ("angle_weight", self.angle_weight),
             ("success_radius", self.success_radius),
             ("success_window", self.success_window),
@@ -482,12 +498,13 @@ pub fn euler_sin_cos(attitude: &UnitQuaternion<f64>) -> [f64; 6] {
 
 /// The eq. 29 state vector, then the body rates if `out` has room for them; returns the
 /// Euler sines and cosines it used.
-fn eq29(s: &QuadState, out: &mut [f32]) -> [f64; 6] {
+fn eq29(s: &QuadState, origin: &Vector3<f64>, out: &mut [f32]) -> [f64; 6] {
     let t = euler_sin_cos(&s.attitude);
+    let p = s.position - origin;
     let vals = [
-        s.position.x,
-        s.position.y,
-        s.position.z,
+        p.x,
+        p.y,
+        p.z,
         t[0],
         t[1],
         t[2],
@@ -532,6 +549,16 @@ pub struct QuadTargetEnv {
 }
 
 impl QuadTargetEnv {
+    /// The point the observed position is measured from: the target with
+    /// [`QuadTargetConfig::observe_relative`], else the world origin.
+    fn obs_origin(&self) -> Vector3<f64> {
+        if self.config.observe_relative {
+            self.target
+        } else {
+            Vector3::zeros()
+        }
+    }
+
     /// The env with `config`.
     pub fn new(config: QuadTargetConfig) -> Result<Self, QuadError> {
         config.validate()?;
@@ -711,7 +738,7 @@ impl Env for QuadTargetEnv {
         self.last_far = 0;
         self.sum_sq = 0.0;
         self.window.iter_mut().for_each(|v| *v = 0.0);
-        eq29(&self.state, &mut self.last_obs);
+        eq29(&self.state, &self.obs_origin(), &mut self.last_obs);
         let mut obs = Vec::with_capacity(self.last_obs.len() * self.config.action_repeat);
         for _ in 0..self.config.action_repeat {
             obs.extend_from_slice(&self.last_obs);
@@ -736,7 +763,7 @@ impl Env for QuadTargetEnv {
                 match self.sim.step(&mut self.state, &cmd) {
                     Ok(()) => {
                         self.record_distance();
-                        let trig = eq29(&self.state, &mut self.last_obs);
+                        let trig = eq29(&self.state, &self.obs_origin(), &mut self.last_obs);
                         crashed = self.crashed(&trig);
                     }
                     // The simulator left the state at its last valid value: a crash.
@@ -764,6 +791,7 @@ impl Env for QuadTargetEnv {
                 } else {
                     0.0
                 }
+                + c.alive_bonus
         };
         let truncated = !crashed && self.agent_steps >= self.max_agent_steps;
         let mut info = Info::new().with(TRACKING_ERROR, d);

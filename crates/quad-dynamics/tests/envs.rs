@@ -155,6 +155,71 @@ fn the_precision_bonus_adds_b_exp_of_minus_d_over_sigma_squared() {
 }
 
 #[test]
+fn the_alive_bonus_adds_c_to_every_step_but_the_crash() {
+    let mut paper = QuadTargetEnv::new(QuadTargetConfig::default()).unwrap();
+    let mut c = QuadTargetConfig::default();
+    c.alive_bonus = 2.5;
+    let mut alive = QuadTargetEnv::new(c).unwrap();
+    paper.reset(Some(4)).unwrap();
+    alive.reset(Some(4)).unwrap();
+    // Rotors off (the paper's mapping): a free fall that ends in a crash within a second.
+    let off = vec![-1.0; 4];
+    for t in 0.. {
+        let (p, a) = (paper.step(&off).unwrap(), alive.step(&off).unwrap());
+        assert_eq!(p.obs, a.obs);
+        if p.terminated {
+            assert!(a.terminated);
+            assert_eq!((p.reward, a.reward), (-100.0, -100.0), "step {t}");
+            break;
+        }
+        assert!((a.reward - p.reward - 2.5).abs() < 1e-12, "step {t}");
+        assert!(t < 100, "no crash");
+    }
+    let mut old = toml::Value::try_from(QuadTargetConfig::default()).unwrap();
+    old.as_table_mut().unwrap().remove("alive_bonus");
+    let back: QuadTargetConfig = old.try_into().unwrap();
+    assert_eq!(back, QuadTargetConfig::default());
+    c.alive_bonus = -1.0;
+    assert!(QuadTargetEnv::new(c).is_err());
+}
+
+#[test]
+fn the_relative_observation_is_the_absolute_one_minus_the_target() {
+    let mut base = QuadTargetConfig::around_hover();
+    base.start_position_noise = 0.4;
+    let mut c = base;
+    c.observe_relative = true;
+    let (mut abs, mut rel) = (
+        QuadTargetEnv::new(base).unwrap(),
+        QuadTargetEnv::new(c).unwrap(),
+    );
+    let (oa, _) = abs.reset(Some(6)).unwrap();
+    let (or, _) = rel.reset(Some(6)).unwrap();
+    let slot = 12;
+    let check = |oa: &[f32], or: &[f32]| {
+        for k in 0..oa.len() / slot {
+            for i in 0..slot {
+                let (a, r) = (oa[k * slot + i], or[k * slot + i]);
+                let want = if i < 3 { a - base.target[i] as f32 } else { a };
+                assert!(
+                    (r - want).abs() < 1e-5,
+                    "slot {k}, element {i}: {r} vs {want}"
+                );
+            }
+        }
+    };
+    check(&oa, &or);
+    for _ in 0..30 {
+        let a = vec![0.3, 0.2, 0.3, 0.2];
+        let (sa, sr) = (abs.step(&a).unwrap(), rel.step(&a).unwrap());
+        check(&sa.obs, &sr.obs);
+        assert_eq!(sa.reward, sr.reward);
+    }
+    // At the start, 9 m below the target: z − z* ≈ −9.
+    assert!((or[2] + 9.0).abs() < 0.5, "{}", or[2]);
+}
+
+#[test]
 fn around_hover_authority_is_validated() {
     for bad in [0.0, -0.1, 1.5, f64::NAN] {
         let c = QuadTargetConfig::default()
