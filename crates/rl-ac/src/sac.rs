@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::agent::{Agent, LOG_STD_MAX, LOG_STD_MIN, Policy, tanh_gaussian_sample};
 use crate::common::{
     AcError, ActionScaler, BatchTensors, Critic, NoiseConfig, check_finite, check_lr, check_tau,
-    check_value, config_err, head_mlp, soft_update,
+    check_value, config_err, head_mlp, on_both_critics, soft_update,
 };
 use crate::offpolicy::{
     ActorCritic, ContinuousEnv, EnvDims, Learner, OffPolicyConfig, Part, Setup,
@@ -247,25 +247,23 @@ impl Sac {
         let head2 = self.actor.predict(&bt.s2)?;
         let eps2 = normal(&[b, ad], rng);
         let (a2, logp2) = tanh_gaussian_sample(&head2, &eps2);
-        let q1t = self.critics_t[0].predict(&bt.s2, &a2)?;
-        let q2t = self.critics_t[1].predict(&bt.s2, &a2)?;
+        let [q1t, q2t] = on_both_critics(&mut self.critics_t, |c| c.predict(&bt.s2, &a2))?;
         let soft_v = q1t.minimum(&q2t)?.sub(&logp2.scale(alpha))?;
         let y = bt.r.add(&soft_v.mul(&bt.disc)?)?;
         check_finite(&y, "SAC target", step)?;
 
-        // Critic step: MSE(Q1, y) + MSE(Q2, y).
-        let q1 = self.critics[0].forward(&bt.s, &bt.a)?;
-        let q2 = self.critics[1].forward(&bt.s, &bt.a)?;
-        let (l1, l2) = (loss::mse(&q1, &y)?, loss::mse(&q2, &y)?);
-        check_value(l1.value + l2.value, "SAC critic loss", step)?;
-        self.critics.zero_grad();
-        self.critics[0].backward_params(&l1.grad)?;
-        self.critics[1].backward_params(&l2.grad)?;
+        // Critic step: MSE(Q1, y) + MSE(Q2, y); the two critics' passes may run on two cores.
+        let [l1, l2] = on_both_critics(&mut self.critics, |c| {
+            let l = loss::mse(&c.forward(&bt.s, &bt.a)?, &y)?;
+            c.zero_grad();
+            c.backward_params(&l.grad)?;
+            Ok(l.value)
+        })?;
+        check_value(l1 + l2, "SAC critic loss", step)?;
         self.critic_opt.step(&mut self.critics[..])?;
 
         // Actor step: minimize mean(α log π(a|s) − min_i Q_i(s, a)), a reparameterized.
-        let p1 = self.critics[0].forward(&bt.s, &a_pi)?;
-        let p2 = self.critics[1].forward(&bt.s, &a_pi)?;
+        let [p1, p2] = on_both_critics(&mut self.critics, |c| c.forward(&bt.s, &a_pi))?;
         let inv_b = -1.0 / b as f32;
         let g1 = Tensor::from_fn(&[b, 1], |i| {
             if p1.data()[i] <= p2.data()[i] {
@@ -281,8 +279,10 @@ impl Sac {
                 inv_b
             }
         });
-        let mut dl_da = self.critics[0].action_grad(&g1)?;
-        dl_da.add_assign(&self.critics[1].action_grad(&g2)?)?;
+        let [c1, c2] = &mut self.critics;
+        let (d1, d2) = kestrel_nn::join2(|| c1.action_grad(&g1), || c2.action_grad(&g2));
+        let mut dl_da = d1?;
+        dl_da.add_assign(&d2?)?;
         let g_head = actor_head_grad(&head, &eps, &a_pi, &dl_da, alpha);
         self.actor.zero_grad();
         self.actor.backward_params(&g_head)?;
@@ -373,6 +373,71 @@ impl<E: ContinuousEnv> BuildOffPolicy<E> for SacConfig {
 mod tests {
     use super::*;
     use crate::agent::tanh_gaussian_log_prob;
+
+    /// The twin critics on two cores (`Parallelism::Pair`) give bitwise the networks and the
+    /// temperature of the sequential order.
+    #[test]
+    fn twin_critics_on_two_cores_equal_one_core_bitwise() {
+        use kestrel_core::seed::rng_from_seed;
+        use kestrel_nn::{Parallelism, set_parallelism};
+        use kestrel_replay::{ReplayConfig, Transition, Uniform};
+
+        let (od, ad) = (4, 2);
+        let mut cfg = SacConfig::default();
+        cfg.off.batch_size = 16;
+        cfg.off.actor_hidden = vec![8, 8];
+        cfg.off.critic_hidden = vec![8, 8];
+        let mut buf = Uniform::new(ReplayConfig::new(500, od, ad)).unwrap();
+        let mut rng = rng_from_seed(8);
+        for t in 0..120 {
+            let s: Vec<f32> = (0..od).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let s2: Vec<f32> = (0..od).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let a: Vec<f32> = (0..ad).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let reward = s[1] * a[0];
+            buf.push(&Transition {
+                obs: &s,
+                action: &a,
+                reward,
+                next_obs: &s2,
+                terminated: t % 40 == 39,
+                truncated: false,
+            })
+            .unwrap();
+        }
+        let run = |par: Parallelism| {
+            set_parallelism(par);
+            let mut sac = Sac::new(&cfg, od, ad, SeedStream::new(2)).unwrap();
+            let (mut rng, mut batch) = (rng_from_seed(9), Batch::new(16, od, ad));
+            for step in 0..20 {
+                buf.sample_into(&mut batch, &mut rng).unwrap();
+                sac.train_step(&batch, step, &mut rng).unwrap();
+            }
+            set_parallelism(Parallelism::Sequential);
+            let bits = |p: &dyn Parameters| -> Vec<u32> {
+                p.params()
+                    .iter()
+                    .flat_map(|q| q.value.data().iter().map(|v| v.to_bits()))
+                    .collect()
+            };
+            [
+                bits(&sac.actor),
+                bits(&sac.critics[0]),
+                bits(&sac.critics[1]),
+                bits(&sac.critics_t[0]),
+                vec![sac.alpha().to_bits()],
+            ]
+        };
+        let one = run(Parallelism::Sequential);
+        assert_eq!(one, run(Parallelism::Pair));
+        let fresh = Sac::new(&cfg, od, ad, SeedStream::new(2)).unwrap();
+        let v: Vec<u32> = fresh.critics[1].params()[0]
+            .value
+            .data()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect();
+        assert_ne!(one[2][..v.len()], v[..], "the critic did not move");
+    }
 
     /// The analytic head gradient of L = (1/B) Σ_i [α log π(a_i) + c·a_i] (a linear "critic"
     /// term with dL/da = c/B) against central finite differences of L in [μ | log σ].
