@@ -570,6 +570,40 @@ pub(crate) fn check_tau(tau: f32) -> Result<(), AcError> {
     Ok(config::unit_open("tau", tau)?)
 }
 
+/// A uniform buffer of `n` random transitions (obs in `[-1, 1]^od`, actions in `[-1, 1]^ad`,
+/// reward `obs[0] − action[ad − 1]`, every 50th terminal), for update tests.
+#[cfg(test)]
+pub(crate) fn random_buffer(n: usize, od: usize, ad: usize, seed: u64) -> kestrel_replay::Uniform {
+    use rand::Rng;
+    let mut buf =
+        kestrel_replay::Uniform::new(kestrel_replay::ReplayConfig::new(n, od, ad)).unwrap();
+    let mut rng = kestrel_core::seed::rng_from_seed(seed);
+    for t in 0..n {
+        let s: Vec<f32> = (0..od).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let s2: Vec<f32> = (0..od).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let a: Vec<f32> = (0..ad).map(|_| rng.random_range(-1.0..1.0)).collect();
+        buf.push(&kestrel_replay::Transition {
+            obs: &s,
+            action: &a,
+            reward: s[0] - a[ad - 1],
+            next_obs: &s2,
+            terminated: t % 50 == 49,
+            truncated: false,
+        })
+        .unwrap();
+    }
+    buf
+}
+
+/// The bit patterns of every parameter of `p`, for bitwise comparisons.
+#[cfg(test)]
+pub(crate) fn param_bits(p: &dyn Parameters) -> Vec<u32> {
+    p.params()
+        .iter()
+        .flat_map(|q| q.value.data().iter().map(|v| v.to_bits()))
+        .collect()
+}
+
 /// A linear layer with the given weights (`out × inp`, row-major) and biases, for tests
 /// whose targets are computed by hand.
 #[cfg(test)]

@@ -378,32 +378,16 @@ mod tests {
     /// temperature of the sequential order.
     #[test]
     fn twin_critics_on_two_cores_equal_one_core_bitwise() {
+        use crate::common::{param_bits, random_buffer};
         use kestrel_core::seed::rng_from_seed;
         use kestrel_nn::{Parallelism, set_parallelism};
-        use kestrel_replay::{ReplayConfig, Transition, Uniform};
 
         let (od, ad) = (4, 2);
         let mut cfg = SacConfig::default();
         cfg.off.batch_size = 16;
         cfg.off.actor_hidden = vec![8, 8];
         cfg.off.critic_hidden = vec![8, 8];
-        let mut buf = Uniform::new(ReplayConfig::new(500, od, ad)).unwrap();
-        let mut rng = rng_from_seed(8);
-        for t in 0..120 {
-            let s: Vec<f32> = (0..od).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let s2: Vec<f32> = (0..od).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let a: Vec<f32> = (0..ad).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let reward = s[1] * a[0];
-            buf.push(&Transition {
-                obs: &s,
-                action: &a,
-                reward,
-                next_obs: &s2,
-                terminated: t % 40 == 39,
-                truncated: false,
-            })
-            .unwrap();
-        }
+        let buf = random_buffer(120, od, ad, 8);
         let run = |par: Parallelism| {
             set_parallelism(par);
             let mut sac = Sac::new(&cfg, od, ad, SeedStream::new(2)).unwrap();
@@ -413,30 +397,22 @@ mod tests {
                 sac.train_step(&batch, step, &mut rng).unwrap();
             }
             set_parallelism(Parallelism::Sequential);
-            let bits = |p: &dyn Parameters| -> Vec<u32> {
-                p.params()
-                    .iter()
-                    .flat_map(|q| q.value.data().iter().map(|v| v.to_bits()))
-                    .collect()
-            };
             [
-                bits(&sac.actor),
-                bits(&sac.critics[0]),
-                bits(&sac.critics[1]),
-                bits(&sac.critics_t[0]),
+                param_bits(&sac.actor),
+                param_bits(&sac.critics[0]),
+                param_bits(&sac.critics[1]),
+                param_bits(&sac.critics_t[0]),
                 vec![sac.alpha().to_bits()],
             ]
         };
         let one = run(Parallelism::Sequential);
         assert_eq!(one, run(Parallelism::Pair));
         let fresh = Sac::new(&cfg, od, ad, SeedStream::new(2)).unwrap();
-        let v: Vec<u32> = fresh.critics[1].params()[0]
-            .value
-            .data()
-            .iter()
-            .map(|v| v.to_bits())
-            .collect();
-        assert_ne!(one[2][..v.len()], v[..], "the critic did not move");
+        assert_ne!(
+            one[2],
+            param_bits(&fresh.critics[1]),
+            "the critic did not move"
+        );
     }
 
     /// The analytic head gradient of L = (1/B) Σ_i [α log π(a_i) + c·a_i] (a linear "critic"

@@ -394,33 +394,16 @@ mod tests {
     /// sequential order, over enough iterations for the actor and target steps to run.
     #[test]
     fn twin_critics_on_two_cores_equal_one_core_bitwise() {
+        use crate::common::{param_bits, random_buffer};
         use kestrel_core::seed::rng_from_seed;
         use kestrel_nn::{Parallelism, set_parallelism};
-        use kestrel_replay::{ReplayConfig, Transition, Uniform};
-        use rand::Rng;
 
         let (od, ad) = (5, 2);
         let mut cfg = Td3Config::default();
         cfg.off.batch_size = 16;
         cfg.off.actor_hidden = vec![8, 8];
         cfg.off.critic_hidden = vec![8, 8];
-        let mut buf = Uniform::new(ReplayConfig::new(1000, od, ad)).unwrap();
-        let mut rng = rng_from_seed(3);
-        for t in 0..200 {
-            let s: Vec<f32> = (0..od).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let s2: Vec<f32> = (0..od).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let a: Vec<f32> = (0..ad).map(|_| rng.random_range(-1.0..1.0)).collect();
-            let reward = s[0] - a[1];
-            buf.push(&Transition {
-                obs: &s,
-                action: &a,
-                reward,
-                next_obs: &s2,
-                terminated: t % 50 == 49,
-                truncated: false,
-            })
-            .unwrap();
-        }
+        let buf = random_buffer(200, od, ad, 3);
         let run = |par: Parallelism| {
             set_parallelism(par);
             let mut learner = Td3Learner::new(&cfg, od, ad, 11).unwrap();
@@ -431,27 +414,18 @@ mod tests {
             }
             set_parallelism(Parallelism::Sequential);
             let t = &learner.0;
-            let bits = |p: &dyn Parameters| -> Vec<u32> {
-                p.params()
-                    .iter()
-                    .flat_map(|q| q.value.data().iter().map(|v| v.to_bits()))
-                    .collect()
-            };
             [
-                bits(&t.actor),
-                bits(&t.critics[0]),
-                bits(&t.critics[1]),
-                bits(&t.critics_t[1]),
+                param_bits(&t.actor),
+                param_bits(&t.critics[0]),
+                param_bits(&t.critics[1]),
+                param_bits(&t.critics_t[1]),
             ]
         };
         let one = run(Parallelism::Sequential);
-        let two = run(Parallelism::Pair);
-        assert_eq!(one, two);
+        assert_eq!(one, run(Parallelism::Pair));
         // And the learner moved: the critics differ from a fresh one's.
         let fresh = Td3Learner::new(&cfg, od, ad, 11).unwrap();
-        let v0: Vec<f32> = fresh.0.critics[0].params()[0].value.data().to_vec();
-        let v1: Vec<u32> = v0.iter().map(|v| v.to_bits()).collect();
-        assert_ne!(one[1][..v1.len()], v1[..]);
+        assert_ne!(one[1], param_bits(&fresh.0.critics[0]));
     }
 
     #[test]
