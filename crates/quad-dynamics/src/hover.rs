@@ -7,7 +7,8 @@
 //!   velocity (3, world), body rates (3), previous action (4).
 //! - Action: four rotor speeds `[-1, 1]^4 → [0, ω_max]` (RPM).
 //! - Reward: `r = 1 − (w_p‖p − p*‖² + w_q(1 − q_w²) + w_v‖v‖² + w_ω‖ω‖² + w_a‖a − a_hover‖²)
-//!   − w_l‖p − p*‖` (`w_l` = [`HoverConfig::position_linear`], 0 by default);
+//!   − w_l‖p − p*‖ + b·exp(−(‖p − p*‖/σ)²)` (`w_l` = [`HoverConfig::position_linear`], `b` =
+//!   [`HoverConfig::precision_bonus`], both 0 by default);
 //!   termination (position error above 1.5 m, altitude below 0, body z pointing down, or
 //!   body rates above 35 rad/s) gives `crash_reward`.
 //! - Episodes last 5 s (500 physics steps). The agent decides every
@@ -77,6 +78,13 @@ pub struct HoverConfig {
     /// start (0.87 m), where `w_p` = 10 costs 7.5, enough that ending the episode early
     /// paid in tuning.
     pub position_linear: f64,
+    /// Weight `b` of a bounded precision bonus `b·exp(−(d/σ)²)` added to the reward, with
+    /// `σ` = [`HoverConfig::precision_scale`]. Default 0 (ours): it rewards being inside a
+    /// radius of the order of `σ` — the success radius — where the linear and squared costs
+    /// differ by hundredths between 0.05 and 0.15 m.
+    pub precision_bonus: f64,
+    /// `σ` of the precision bonus (m). Default 0.1.
+    pub precision_scale: f64,
     /// Success radius (m). Default 0.1.
     pub success_radius: f64,
     /// Success window at the end of the episode (s). Default 1.
@@ -103,6 +111,8 @@ impl Default for HoverConfig {
             crash_reward: -10.0,
             weights: [1.0, 0.5, 0.05, 0.005, 0.05],
             position_linear: 0.0,
+            precision_bonus: 0.0,
+            precision_scale: 0.1,
             success_radius: 0.1,
             success_window: 1.0,
             action_policy: CommandPolicy::Reject,
@@ -129,6 +139,13 @@ impl HoverConfig {
     }
 
     fn validate(&self) -> Result<(), QuadError> {
+        if !(self.precision_scale.is_finite() && self.precision_scale > 0.0) {
+            return Err(QuadError::InvalidParam {
+                name: "precision_scale",
+                value: self.precision_scale,
+                reason: "must be finite and > 0",
+            });
+        }
         if self.action_repeat == 0 || self.action_repeat > 1000 {
             return Err(QuadError::InvalidParam {
                 name: "action_repeat",
@@ -148,6 +165,7 @@ impl HoverConfig {
             ("success_radius", self.success_radius),
             ("success_window", self.success_window),
             ("position_linear", self.position_linear),
+            ("precision_bonus", self.precision_bonus),
         ];
         for (name, value) in vals
             .into_iter()
@@ -415,6 +433,7 @@ impl Env for CrazyflieHoverEnv {
                 + w[3] * s.body_rates.norm_squared()
                 + w[4] * da)
                 - c.position_linear * d
+                + c.precision_bonus * (-(d / c.precision_scale).powi(2)).exp()
         };
         let truncated = !terminated && self.steps >= self.max_steps;
         let mut info = Info::new().with(TRACKING_ERROR, d);

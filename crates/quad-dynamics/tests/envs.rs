@@ -541,6 +541,36 @@ fn hover_linear_term_subtracts_w_times_the_distance_and_configs_parse_partially(
 }
 
 #[test]
+fn hover_precision_bonus_adds_b_exp_of_minus_d_over_sigma_squared() {
+    let c: HoverConfig = toml::from_str("precision_bonus = 0.8\nprecision_scale = 0.2").unwrap();
+    let mut base = CrazyflieHoverEnv::new(HoverConfig::default()).unwrap();
+    let mut bonus = CrazyflieHoverEnv::new(c).unwrap();
+    base.reset(Some(4)).unwrap();
+    bonus.reset(Some(4)).unwrap();
+    for _ in 0..20 {
+        let a = vec![0.05, 0.05, 0.05, 0.05];
+        let (sb, sp) = (base.step(&a).unwrap(), bonus.step(&a).unwrap());
+        assert_eq!(base.state(), bonus.state());
+        if sb.done() {
+            break;
+        }
+        let d = (bonus.state().position - bonus.target()).norm();
+        let want = 0.8 * (-(d / 0.2) * (d / 0.2)).exp();
+        assert!((sp.reward - sb.reward - want).abs() < 1e-12);
+    }
+    for (b, sigma) in [
+        (-1.0, 0.1),
+        (f64::NAN, 0.1),
+        (1.0, 0.0),
+        (1.0, f64::INFINITY),
+    ] {
+        let mut bad = HoverConfig::default();
+        (bad.precision_bonus, bad.precision_scale) = (b, sigma);
+        assert!(CrazyflieHoverEnv::new(bad).is_err(), "{b} {sigma}");
+    }
+}
+
+#[test]
 fn pid_baseline_on_crazyflie_hover() {
     let mut env = CrazyflieHoverEnv::standard();
     let r = evaluate_pid_on_hover(&mut env, 100, 0).unwrap();
