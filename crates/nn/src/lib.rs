@@ -98,7 +98,11 @@
 //! ## Parallelism and determinism
 //!
 //! Everything is single-threaded by default ([`Parallelism::Sequential`]); same seed, same inputs
-//! and same machine give bit-identical results.
+//! and same machine give bit-identical results. [`Parallelism::Rayon`] splits large matrix
+//! products and convolutions over rayon's pool (the rounding then depends on the thread
+//! count). [`Parallelism::Pair`] is for small networks: it keeps every product on one thread
+//! and lets [`join2`] run two independent passes (a learner's twin critics) on two cores
+//! through a spinning helper thread, with the sequential results bit for bit.
 
 #![warn(missing_docs)]
 
