@@ -508,6 +508,44 @@ fn claims() -> Vec<Claim> {
             what,
         });
     }
+    // The same Table 5.1 goal and level-1 numbers against the policy kept at the best
+    // training evaluation (the `best_` metrics): the model an early-stopping callback keeps,
+    // which the thesis may have tested (it does not say). Runs that kept none are left out.
+    macro_rules! best {
+        ($cell:literal, $what:literal, $level_1:expr, $goal:expr) => {
+            [
+                (
+                    $cell,
+                    "best_level_1",
+                    concat!($what, ", best evaluation's policy, level 1"),
+                    $level_1,
+                ),
+                (
+                    $cell,
+                    "best_goal",
+                    concat!($what, ", best evaluation's policy, goal"),
+                    $goal,
+                ),
+            ]
+        };
+    }
+    let best = [
+        best!("ddqn", "DDQN, static", 0.97, 0.93),
+        best!("dqn", "DQN, static", 0.95, 0.86),
+        best!("nstep-ddqn", "DDQN, static", 0.97, 0.93),
+        best!("nstep-dqn", "DQN, static", 0.95, 0.86),
+        best!("trunc-ddqn", "DDQN, static", 0.97, 0.93),
+        best!("trunc-dqn", "DQN, static", 0.95, 0.86),
+    ];
+    for (cell, metric, what, value) in best.into_iter().flatten() {
+        out.push(Claim {
+            cell,
+            metric,
+            value,
+            source: "Table 5.1",
+            what,
+        });
+    }
     // §5.2: hours to convergence in AirSim, and the env steps at which training stopped.
     macro_rules! time {
         ($cell:literal, $hours:expr, $steps:expr, $what:literal) => {
@@ -1079,7 +1117,12 @@ mod tests {
         // 13 rows of four level claims (4 static cells, the 3 truncated and the 2 n-step ones
         // beside the same thesis rows, 2 dynamic cells × 2 layouts) and a training time and
         // step count for each of the thesis's 6 cells.
-        assert_eq!(p.claims.len(), 13 * 4 + 6 * 2);
+        // And goal and level 1 of the 6 static value-learner cells against the policy kept
+        // at the best evaluation.
+        assert_eq!(p.claims.len(), 13 * 4 + 6 * 2 + 6 * 2);
+        for c in p.claims.iter().filter(|c| c.metric.starts_with("best_")) {
+            assert!(p.metrics.iter().any(|m| m.key == c.metric), "{}", c.metric);
+        }
         for id in ["nstep-ddqn", "nstep-dqn"] {
             let c = p.cells.iter().find(|c| c.id == id).unwrap();
             assert_eq!(c.overrides["n_step"].as_integer(), Some(3), "{id}");
