@@ -433,7 +433,11 @@ impl Env for CrazyflieHoverEnv {
                 + w[3] * s.body_rates.norm_squared()
                 + w[4] * da)
                 - c.position_linear * d
-                + c.precision_bonus * (-(d / c.precision_scale).powi(2)).exp()
+                + if c.precision_bonus > 0.0 {
+                    c.precision_bonus * (-(d / c.precision_scale).powi(2)).exp()
+                } else {
+                    0.0
+                }
         };
         let truncated = !terminated && self.steps >= self.max_steps;
         let mut info = Info::new().with(TRACKING_ERROR, d);

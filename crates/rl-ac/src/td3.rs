@@ -171,10 +171,9 @@ impl Td3 {
 
         // Critic loss: MSE(Q1, y) + MSE(Q2, y), IS-weighted for PER rows; the two critics'
         // passes are independent, so they may run on two threads.
-        let prioritized = self.prioritized;
         let [(q1, l1), (q2, l2)] = on_both_critics(&mut self.critics, |c| {
             let q = c.forward(&bt.s, &bt.a)?;
-            let l = if prioritized {
+            let l = if self.prioritized {
                 loss::weighted_mse(&q, &y, batch.weights())?
             } else {
                 loss::mse(&q, &y)?
